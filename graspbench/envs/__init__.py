@@ -1,0 +1,5 @@
+"""Gymnasium environments."""
+
+from graspbench.envs.planar_grasp import PlanarGraspEnv
+
+__all__ = ["PlanarGraspEnv"]

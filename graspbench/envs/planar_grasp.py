@@ -1,0 +1,275 @@
+"""``graspbench/PlanarGrasp-v0``: one step is one top-down grasp planned in a depth image.
+
+Observations come from a top-down pinhole depth camera (metres along the optical axis);
+actions are the paper's image-space grasps (u, v, phi, w) in pixels and radians.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from graspbench.grasp import MAX_WIDTH_PX, Grasp, grasp_to_world
+from graspbench.sim.camera import (
+    DEFAULT_IMAGE_SIZE_PX,
+    FAR_M,
+    Camera,
+    CameraIntrinsics,
+    DepthNoise,
+    RenderedImage,
+)
+from graspbench.sim.execution import ExecutionConfig, GraspAttempt, execute_grasp
+from graspbench.sim.gripper import Gripper
+from graspbench.sim.objects import object_set as resolve_object_set
+from graspbench.sim.scenes import SCENE_KINDS, build_scene, scene_contents
+from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
+
+OBSERVATION_KEYS = ("depth", "rgb", "segmentation")
+MAX_SCENE_OBJECTS = 64
+"""Upper bound of the object indices in the segmentation observation."""
+DEFAULT_MAX_CONSECUTIVE_FAILURES = 5
+"""The paper's clutter-removal rule: a round ends after 5 failed grasps in a row."""
+AFTER_GRASP_SETTLE_STEPS = 480
+"""Budget for the remaining objects to settle after an attempt (2 s)."""
+SUCCESS_BGR = (40, 200, 40)
+FAILURE_BGR = (40, 40, 220)
+
+
+class PlanarGraspEnv(gym.Env):
+    """A table with objects, a free-floating parallel-jaw gripper and a top-down depth camera.
+
+    Args:
+        object_set: A built-in object set name (see ``graspbench.sim.objects.BUILTIN_SETS``)
+            or a folder of URDF files.
+        scene: ``"isolated"``, ``"pile"`` or ``"packed"``.
+        num_objects: Objects per scene (isolated scenes always hold one).
+        image_size: Square side, or (height, width), of the camera image (px).
+        noise: Depth noise: False for clean depth, True for ``DepthNoise()``, or a
+            ``DepthNoise``.
+        max_consecutive_failures: The episode is truncated after this many failed attempts
+            in a row.
+        render_mode: None or ``"rgb_array"``.
+        observation_keys: Which of ``"depth"`` (H, W) float32 metres, ``"rgb"`` (H, W, 3)
+            uint8 and ``"segmentation"`` (H, W) int32 (0 for background, i + 1 for the
+            i-th object added to the scene) to observe.
+        gui: Show the PyBullet GUI (needs a display).
+        execution: Speeds and step budgets of grasp execution.
+        settle_steps: Settling budget when a scene is built (steps of 1/240 s).
+
+    Observation:
+        A Dict with ``observation_keys``; depth is in metres along the optical axis.
+
+    Action:
+        Box over (u, v, phi, w): centre column and row (px), closing-axis angle
+        (rad, anticlockwise in the image) and opening width (px).
+
+    Info:
+        ``intrinsics`` (fx, fy, cx, cy, width, height in px), ``camera_pose`` (4x4
+        camera-to-world, OpenCV axes), ``objects`` (the scene's objects and poses),
+        ``removed`` (objects removed during this call, and why); after a step also the
+        attempt record of ``graspbench.sim.execution.GraspAttempt`` and ``blowup``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        object_set: str = "primitives",
+        scene: str = "isolated",
+        num_objects: int = 1,
+        image_size: int | tuple[int, int] = DEFAULT_IMAGE_SIZE_PX,
+        noise: bool | DepthNoise = False,
+        max_consecutive_failures: int = DEFAULT_MAX_CONSECUTIVE_FAILURES,
+        render_mode: str | None = None,
+        observation_keys: tuple[str, ...] = ("depth",),
+        gui: bool = False,
+        execution: ExecutionConfig | None = None,
+        settle_steps: int = DEFAULT_SETTLE_STEPS,
+    ) -> None:
+        if scene not in SCENE_KINDS:
+            raise ValueError(f"unknown scene '{scene}': valid scenes are {', '.join(SCENE_KINDS)}")
+        if not 1 <= num_objects <= MAX_SCENE_OBJECTS:
+            raise ValueError(f"num_objects must be in [1, {MAX_SCENE_OBJECTS}], got {num_objects}")
+        if max_consecutive_failures < 1:
+            raise ValueError("max_consecutive_failures must be at least 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unsupported render_mode '{render_mode}': use None or 'rgb_array'")
+        unknown = set(observation_keys) - set(OBSERVATION_KEYS)
+        if unknown or not observation_keys:
+            raise ValueError(
+                f"observation_keys must be a non-empty subset of {OBSERVATION_KEYS}, "
+                f"got {observation_keys}"
+            )
+        self.specs = resolve_object_set(object_set)
+        self.scene = scene
+        self.num_objects = 1 if scene == "isolated" else num_objects
+        height, width = (image_size, image_size) if np.isscalar(image_size) else image_size
+        self.camera = Camera(CameraIntrinsics.for_view(int(width), int(height)))
+        self.noise = DepthNoise() if noise is True else (noise or None)
+        self.max_consecutive_failures = max_consecutive_failures
+        self.render_mode = render_mode
+        self.observation_keys = tuple(observation_keys)
+        self.execution = execution or ExecutionConfig()
+        self.settle_steps = settle_steps
+
+        h, w = self.camera.intrinsics.height, self.camera.intrinsics.width
+        all_spaces = {
+            "depth": spaces.Box(0.0, FAR_M, shape=(h, w), dtype=np.float32),
+            "rgb": spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8),
+            "segmentation": spaces.Box(0, MAX_SCENE_OBJECTS, shape=(h, w), dtype=np.int32),
+        }
+        self.observation_space = spaces.Dict({k: all_spaces[k] for k in self.observation_keys})
+        self.action_space = spaces.Box(
+            low=np.array([0.0, 0.0, -np.pi / 2, 0.0], dtype=np.float32),
+            high=np.array([w - 1, h - 1, np.pi / 2, MAX_WIDTH_PX], dtype=np.float32),
+            dtype=np.float32,
+        )
+
+        self._world: World | None = World(gui=gui)
+        self._gripper: Gripper | None = None
+        self._image: RenderedImage | None = None
+        self._depth: np.ndarray | None = None
+        self._last_grasp: Grasp | None = None
+        self._last_success = False
+        self._consecutive_failures = 0
+
+    @property
+    def world(self) -> World:
+        """The simulation; raises once the environment is closed."""
+        if self._world is None:
+            raise RuntimeError("the environment has been closed")
+        return self._world
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Build a new scene from the episode's generator and observe it.
+
+        Args:
+            seed: Seeds the episode generator; the scene is a function of it alone.
+            options: ``{"object": name}`` picks the object of an isolated scene.
+        """
+        super().reset(seed=seed)
+        options = options or {}
+        world = self.world
+        world.reset()
+        self._gripper = Gripper(world.p)
+        build_scene(
+            world,
+            self.specs,
+            self.scene,
+            self.num_objects,
+            self.np_random,
+            settle_steps=self.settle_steps,
+            object_name=options.get("object"),
+        )
+        self._last_grasp = None
+        self._consecutive_failures = 0
+        observation = self._observe()
+        info = self._info(removed=list(world.removed))
+        return observation, info
+
+    def step(self, action) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Execute one grasp (u, v, phi, w); actions outside the space are clipped to it."""
+        if self._gripper is None or self._depth is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (4,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be 4 finite numbers (u, v, phi, w), got {action}")
+        u, v, phi, width = np.clip(action, self.action_space.low, self.action_space.high)
+        grasp = Grasp(float(u), float(v), float(phi), float(width))
+        attempt, removed, blowup = self.execute(grasp)
+
+        self._last_grasp, self._last_success = grasp, attempt.success
+        self._consecutive_failures = 0 if attempt.success else self._consecutive_failures + 1
+        terminated = not self.world.objects
+        truncated = (not terminated) and (
+            self._consecutive_failures >= self.max_consecutive_failures
+        )
+        observation = self._observe()
+        info = self._info(removed=removed)
+        info.update(attempt.as_dict())
+        info["blowup"] = blowup
+        info["consecutive_failures"] = self._consecutive_failures
+        return observation, float(attempt.success), terminated, truncated, info
+
+    def execute(self, grasp: Grasp) -> tuple[GraspAttempt, list, bool]:
+        """Execute an image-space grasp on the current scene and let the rest settle.
+
+        The grasp is lifted into the world with the depth the agent observed (noise
+        included), as a real robot would.
+
+        Returns:
+            The attempt record, the objects removed (grasped, fallen, out of the workspace),
+            and whether a physics blow-up was detected.
+        """
+        world = self.world
+        k = self.camera.intrinsics
+        col = int(np.clip(round(grasp.u), 0, k.width - 1))
+        row = int(np.clip(round(grasp.v), 0, k.height - 1))
+        world_grasp = grasp_to_world(grasp, self.camera, float(self._depth[row, col]))
+        body = int(self._image.segmentation[row, col])
+        already_removed = len(world.removed)
+        attempt = execute_grasp(
+            world,
+            self._gripper,
+            world_grasp,
+            approach_axis=self.camera.optical_axis,
+            target_body=body if body in world.objects else None,
+            config=self.execution,
+        )
+        settled = world.settle(AFTER_GRASP_SETTLE_STEPS)
+        blowup_now = self.world.prune()[1]
+        return attempt, world.removed[already_removed:], settled.blowup or blowup_now
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        self._image = self.camera.render(self.world.p)
+        depth = self._image.depth
+        if self.noise is not None:
+            depth = self.noise.apply(depth, self.np_random)
+        self._depth = np.clip(depth, 0.0, FAR_M).astype(np.float32)
+        observation = {"depth": self._depth}
+        if "rgb" in self.observation_keys:
+            observation["rgb"] = self._image.rgb.copy()
+        if "segmentation" in self.observation_keys:
+            observation["segmentation"] = self._object_indices(self._image.segmentation)
+        return {key: observation[key] for key in self.observation_keys}
+
+    def _object_indices(self, segmentation: np.ndarray) -> np.ndarray:
+        lookup = np.zeros(max(segmentation.max(), max(self.world.objects, default=0)) + 2, int)
+        for body, obj in self.world.objects.items():
+            lookup[body + 1] = obj.index + 1
+        return lookup[segmentation + 1].astype(np.int32)
+
+    def _info(self, removed: list) -> dict[str, Any]:
+        return {
+            "intrinsics": self.camera.intrinsics.as_dict(),
+            "camera_pose": self.camera.pose.copy(),
+            "objects": [vars(obj) for obj in scene_contents(self.world)],
+            "removed": [vars(record) for record in removed],
+        }
+
+    def render(self) -> np.ndarray | None:
+        """The camera's colour image with the last attempted grasp drawn on it."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._image is None:
+            raise RuntimeError("call reset() before render()")
+        bgr = cv2.cvtColor(self._image.rgb, cv2.COLOR_RGB2BGR)
+        if self._last_grasp is not None:
+            corners = np.round(self._last_grasp.rectangle()).astype(np.int32)
+            colour = SUCCESS_BGR if self._last_success else FAILURE_BGR
+            cv2.polylines(bgr, [corners], isClosed=True, color=colour, thickness=1)
+            cv2.circle(bgr, self._last_grasp.pixel, 1, colour, -1)
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    def close(self) -> None:
+        """Release the physics client. Safe to call more than once."""
+        if self._world is not None:
+            self._world.close()
+            self._world = None
+        self._gripper = None

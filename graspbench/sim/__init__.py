@@ -1,0 +1,1 @@
+"""Simulation: the PyBullet world, the gripper, the depth camera, objects, scenes, execution."""

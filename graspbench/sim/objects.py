@@ -1,0 +1,208 @@
+"""Graspable objects: specifications, loading into PyBullet, and named object sets.
+
+Sizes are in metres, masses in kilograms, positions in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+DEFAULT_DENSITY_KG_M3 = 500.0
+"""Density for primitives without an explicit mass: light wood or packed cardboard."""
+DEFAULT_FRICTION = 0.6
+SPINNING_FRICTION = 0.001
+"""Torsional friction of every object: small, so a one-contact-patch grasp can still pivot."""
+ROLLING_FRICTION = 0.0001
+"""Rolling resistance: without some, round objects roll forever on the table."""
+
+
+class ObjectLoadError(RuntimeError):
+    """An object's files could not be loaded; the message names the file and why."""
+
+
+class UnknownObjectSetError(ValueError):
+    """An object set name that is neither built in nor an existing folder."""
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """How to build one object.
+
+    Attributes:
+        name: Unique name within its set.
+        shape: ``"box"``, ``"cylinder"``, ``"mesh"`` or ``"urdf"``.
+        size: ``box``: full extents (x, y, z); ``cylinder``: (radius, height); metres.
+            Unused for ``mesh`` and ``urdf``.
+        mass: Mass (kg); None derives it from the volume at DEFAULT_DENSITY_KG_M3
+            (primitives only; a URDF keeps its own mass).
+        friction: Lateral (Coulomb) friction coefficient against the fingers and table.
+        path: Visual mesh (``mesh``) or URDF file (``urdf``).
+        collision_path: Collision mesh for ``mesh``, e.g. a convex decomposition whose
+            parts are separate ``o`` groups; defaults to ``path``.
+        scale: Uniform scale applied to ``mesh`` and ``urdf`` files.
+        rgba: Colour for primitives and meshes.
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...] = ()
+    mass: float | None = None
+    friction: float = DEFAULT_FRICTION
+    path: str | None = None
+    collision_path: str | None = None
+    scale: float = 1.0
+    rgba: tuple[float, float, float, float] = (0.2, 0.45, 0.8, 1.0)
+
+    def volume(self) -> float:
+        """Volume of a primitive (m^3)."""
+        if self.shape == "box":
+            x, y, z = self.size
+            return x * y * z
+        if self.shape == "cylinder":
+            radius, height = self.size
+            return math.pi * radius**2 * height
+        raise ValueError(f"object '{self.name}': no analytic volume for shape '{self.shape}'")
+
+    def resolved_mass(self) -> float:
+        """Mass (kg): the given one, or the volume times DEFAULT_DENSITY_KG_M3."""
+        return self.mass if self.mass is not None else self.volume() * DEFAULT_DENSITY_KG_M3
+
+
+def _shape_kwargs(spec: ObjectSpec) -> tuple[dict, dict]:
+    if spec.shape == "box":
+        half = [s / 2 for s in spec.size]
+        return (
+            {"shapeType": pybullet.GEOM_BOX, "halfExtents": half},
+            {"shapeType": pybullet.GEOM_BOX, "halfExtents": half},
+        )
+    if spec.shape == "cylinder":
+        radius, height = spec.size
+        return (
+            {"shapeType": pybullet.GEOM_CYLINDER, "radius": radius, "height": height},
+            {"shapeType": pybullet.GEOM_CYLINDER, "radius": radius, "length": height},
+        )
+    scale = [spec.scale] * 3
+    collision = spec.collision_path or spec.path
+    return (
+        {"shapeType": pybullet.GEOM_MESH, "fileName": str(collision), "meshScale": scale},
+        {"shapeType": pybullet.GEOM_MESH, "fileName": str(spec.path), "meshScale": scale},
+    )
+
+
+def load_object(
+    client: BulletClient,
+    spec: ObjectSpec,
+    position,
+    orientation=(0.0, 0.0, 0.0, 1.0),
+) -> int:
+    """Create a dynamic body for ``spec`` at a world pose and set its friction.
+
+    Args:
+        client: Physics client.
+        spec: Object specification.
+        position: Base position (m, world frame).
+        orientation: Base quaternion (x, y, z, w).
+
+    Returns:
+        The PyBullet body id.
+
+    Raises:
+        ObjectLoadError: If a file is missing or PyBullet cannot parse it.
+    """
+    if spec.shape in ("mesh", "urdf"):
+        for path in {spec.path, spec.collision_path} - {None}:
+            if not Path(path).is_file():
+                raise ObjectLoadError(f"object '{spec.name}': file not found: {path}")
+    try:
+        if spec.shape == "urdf":
+            body = client.loadURDF(
+                str(spec.path), position, orientation, globalScaling=spec.scale
+            )
+        elif spec.shape in ("box", "cylinder", "mesh"):
+            collision_kwargs, visual_kwargs = _shape_kwargs(spec)
+            collision = client.createCollisionShape(**collision_kwargs)
+            visual = client.createVisualShape(**visual_kwargs, rgbaColor=list(spec.rgba))
+            if spec.mass is None and spec.shape == "mesh":
+                raise ObjectLoadError(f"object '{spec.name}': a mesh object needs a mass")
+            body = client.createMultiBody(
+                baseMass=spec.resolved_mass(),
+                baseCollisionShapeIndex=collision,
+                baseVisualShapeIndex=visual,
+                basePosition=position,
+                baseOrientation=orientation,
+            )
+        else:
+            raise ObjectLoadError(f"object '{spec.name}': unknown shape '{spec.shape}'")
+    except pybullet.error as exc:
+        where = spec.collision_path or spec.path or spec.shape
+        raise ObjectLoadError(f"object '{spec.name}': PyBullet cannot load {where}: {exc}") from exc
+    if body < 0:
+        raise ObjectLoadError(f"object '{spec.name}': PyBullet cannot load {spec.path}")
+    client.changeDynamics(
+        body,
+        -1,
+        lateralFriction=spec.friction,
+        spinningFriction=SPINNING_FRICTION,
+        rollingFriction=ROLLING_FRICTION,
+    )
+    return body
+
+
+def _box(name: str, x: float, y: float, z: float, friction: float, rgba) -> ObjectSpec:
+    return ObjectSpec(name, "box", (x, y, z), friction=friction, rgba=rgba)
+
+
+def _cylinder(name: str, radius: float, height: float, friction: float, rgba) -> ObjectSpec:
+    return ObjectSpec(
+        name, "cylinder", (radius, height), friction=friction, rgba=rgba
+    )
+
+
+PRIMITIVES: tuple[ObjectSpec, ...] = (
+    _box("box_small", 0.05, 0.03, 0.04, 0.6, (0.85, 0.3, 0.25, 1.0)),
+    _box("box_long", 0.12, 0.04, 0.03, 0.6, (0.25, 0.6, 0.3, 1.0)),
+    _box("cube", 0.045, 0.045, 0.045, 0.7, (0.9, 0.75, 0.2, 1.0)),
+    _box("box_flat", 0.10, 0.06, 0.02, 0.5, (0.3, 0.4, 0.85, 1.0)),
+    _cylinder("can", 0.03, 0.09, 0.6, (0.7, 0.7, 0.72, 1.0)),
+    _cylinder("rod", 0.012, 0.12, 0.7, (0.6, 0.35, 0.15, 1.0)),
+    _cylinder("puck", 0.035, 0.025, 0.6, (0.15, 0.15, 0.2, 1.0)),
+)
+"""Primitives made in code, 2-12 cm, 10-130 g: enough to exercise the simulator."""
+
+BUILTIN_SETS: dict[str, tuple[ObjectSpec, ...]] = {"primitives": PRIMITIVES}
+
+
+def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
+    """The objects of a built-in set, or one URDF object per ``*.urdf`` file in a folder.
+
+    Raises:
+        UnknownObjectSetError: If the name is not built in and is not a folder holding URDFs;
+            the message lists the valid names.
+    """
+    key = str(name_or_folder)
+    if key in BUILTIN_SETS:
+        return BUILTIN_SETS[key]
+    folder = Path(key)
+    if folder.is_dir():
+        urdfs = sorted(folder.glob("*.urdf"))
+        if not urdfs:
+            raise UnknownObjectSetError(f"object folder {folder} holds no .urdf files")
+        return tuple(ObjectSpec(path.stem, "urdf", path=str(path)) for path in urdfs)
+    valid = ", ".join(sorted(BUILTIN_SETS))
+    raise UnknownObjectSetError(
+        f"unknown object set '{key}': valid names are {valid}, or a folder of .urdf files"
+    )
+
+
+def find_object(specs: tuple[ObjectSpec, ...], name: str) -> ObjectSpec:
+    """The spec called ``name`` in ``specs``; raises KeyError listing the names if absent."""
+    for spec in specs:
+        if spec.name == name:
+            return spec
+    raise KeyError(f"no object '{name}'; known: {', '.join(s.name for s in specs)}")
+

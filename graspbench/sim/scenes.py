@@ -1,0 +1,202 @@
+"""Scene builders: isolated objects, VGN-style piles and packed scenes, drawn from one RNG.
+
+All positions are world-frame metres; the table top is z = 0 and the workspace is centred
+on the origin. A scene is a pure function of (object specs, kind, count, generator state),
+so rebuilding it from the same seed gives the same bodies at the same poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+
+from graspbench.sim.objects import ObjectSpec, load_object
+from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
+
+SCENE_KINDS = ("isolated", "pile", "packed")
+
+ISOLATED_RANGE_M = 0.05
+"""An isolated object's drop point is uniform in +-this around the centre (m)."""
+ISOLATED_TRIES = 10
+"""Redraws allowed when an isolated object rolls out of the workspace while settling."""
+DROP_MARGIN_M = 0.005
+"""Gap between a dropped object's lowest point and what it falls onto (m)."""
+PILE_DROP_RANGE_M = 0.05
+"""Pile objects are dropped uniformly in +-this around the centre (m), as in VGN."""
+PILE_BOX_INNER_M = 0.16
+"""Inner side of the temporary box the pile is dropped into (m)."""
+PILE_BOX_WALL_HEIGHT_M = 0.12
+PILE_BOX_WALL_THICKNESS_M = 0.01
+PILE_DROP_GAP_M = 0.02
+"""Each pile object is dropped this far above the pile so far (m)."""
+PILE_STEPS_PER_OBJECT = 240
+"""Settling budget after each dropped object (steps)."""
+PACKED_RANGE_M = 0.08
+"""Packed objects stand upright, uniform in +-this around the centre (m)."""
+PACKED_TRIES_PER_OBJECT = 6
+"""Placement draws per requested object before a packed scene settles for fewer."""
+PACKED_LIFT_M = 0.002
+"""Packed objects are placed this far above the table (m)."""
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """An object at rest in a built scene.
+
+    Attributes:
+        name: Object name.
+        position: Centre-of-mass position, world frame (m).
+        orientation: Quaternion (x, y, z, w), world frame.
+    """
+
+    name: str
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+
+
+def random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """A uniformly distributed rotation (x, y, z, w)."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return tuple(float(x) for x in q)
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """Rotation (x, y, z, w) about world +z by ``yaw`` (rad)."""
+    return tuple(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
+
+
+def _drop(world: World, spec: ObjectSpec, xy, orientation, floor_z: float) -> int:
+    """Load ``spec`` with its lowest point DROP_MARGIN_M above ``floor_z`` and register it."""
+    body = _place_above(world, spec, xy, orientation, floor_z + DROP_MARGIN_M)
+    world.add_object(body, spec.name)
+    return body
+
+
+def _place_above(world: World, spec: ObjectSpec, xy, orientation, bottom_z: float) -> int:
+    """Load ``spec`` at ``xy`` with the bottom of its bounding box at ``bottom_z`` (m)."""
+    p = world.p
+    body = load_object(p, spec, (xy[0], xy[1], 1.0), orientation)
+    position, _ = p.getBasePositionAndOrientation(body)
+    z = bottom_z + position[2] - p.getAABB(body)[0][2]
+    p.resetBasePositionAndOrientation(body, (xy[0], xy[1], z), orientation)
+    return body
+
+
+def _isolated(world: World, specs, rng, settle_steps: int, object_name: str | None) -> None:
+    spec = _choose(specs, rng, 1, object_name)[0]
+    for _ in range(ISOLATED_TRIES):
+        xy = rng.uniform(-ISOLATED_RANGE_M, ISOLATED_RANGE_M, size=2)
+        _drop(world, spec, xy, random_quaternion(rng), floor_z=0.0)
+        world.settle(settle_steps)
+        if world.objects:
+            return
+    raise RuntimeError(f"object '{spec.name}' never came to rest in the workspace")
+
+
+def _pile_box(world: World) -> list[int]:
+    p = world.p
+    half_inner = PILE_BOX_INNER_M / 2
+    t = PILE_BOX_WALL_THICKNESS_M
+    h = PILE_BOX_WALL_HEIGHT_M
+    walls = []
+    for axis in (0, 1):
+        for sign in (-1.0, 1.0):
+            half = [half_inner + t, half_inner + t, h / 2]
+            half[axis] = t / 2
+            centre = [0.0, 0.0, h / 2]
+            centre[axis] = sign * (half_inner + t / 2)
+            shape = p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            walls.append(p.createMultiBody(0.0, shape, -1, centre))
+    return walls
+
+
+def _pile(world: World, specs, rng, count: int) -> None:
+    walls = _pile_box(world)
+    for spec in _choose(specs, rng, count):
+        xy = rng.uniform(-PILE_DROP_RANGE_M, PILE_DROP_RANGE_M, size=2)
+        floor = world.highest_point() + PILE_DROP_GAP_M if world.objects else 0.0
+        _drop(world, spec, xy, random_quaternion(rng), floor_z=floor)
+        world.settle(PILE_STEPS_PER_OBJECT)
+    for wall in walls:
+        world.p.removeBody(wall)
+
+
+def _packed(world: World, specs, rng, count: int) -> None:
+    p = world.p
+    placed = 0
+    for _ in range(count * PACKED_TRIES_PER_OBJECT):
+        if placed == count:
+            break
+        spec = _choose(specs, rng, 1)[0]
+        xy = rng.uniform(-PACKED_RANGE_M, PACKED_RANGE_M, size=2)
+        orientation = yaw_quaternion(rng.uniform(-np.pi, np.pi))
+        body = _place_above(world, spec, xy, orientation, PACKED_LIFT_M)
+        if any(p.getClosestPoints(body, other, 0.0) for other in world.objects):
+            p.removeBody(body)
+            continue
+        world.add_object(body, spec.name)
+        placed += 1
+
+
+def _choose(specs, rng, count: int, name: str | None = None) -> list[ObjectSpec]:
+    if name is not None:
+        matches = [s for s in specs if s.name == name]
+        if not matches:
+            raise KeyError(f"no object '{name}'; known: {', '.join(s.name for s in specs)}")
+        return matches * count
+    indices = rng.choice(len(specs), size=count, replace=count > len(specs))
+    return [specs[int(i)] for i in indices]
+
+
+def build_scene(
+    world: World,
+    specs: tuple[ObjectSpec, ...],
+    kind: str,
+    num_objects: int,
+    rng: np.random.Generator,
+    settle_steps: int = DEFAULT_SETTLE_STEPS,
+    object_name: str | None = None,
+) -> list[PlacedObject]:
+    """Populate an empty world with a scene and let it settle.
+
+    Args:
+        world: A freshly reset world.
+        specs: Objects to draw from.
+        kind: ``"isolated"`` (one object at a random pose), ``"pile"`` (objects dropped
+            into a box that is then removed) or ``"packed"`` (objects standing upright,
+            not touching).
+        num_objects: Objects wanted (isolated: ignored, always one). A packed scene may hold
+            fewer when there is no free room; objects may also roll out while settling.
+        rng: The generator every random choice is drawn from.
+        settle_steps: Final settling budget (steps).
+        object_name: Isolated scenes only: which object, instead of a random one.
+
+    Returns:
+        The objects left in the workspace, at rest, in the order they were added.
+    """
+    if kind not in SCENE_KINDS:
+        raise ValueError(f"unknown scene kind '{kind}': valid kinds are {', '.join(SCENE_KINDS)}")
+    if kind == "isolated":
+        _isolated(world, specs, rng, settle_steps, object_name)
+    elif kind == "pile":
+        _pile(world, specs, rng, num_objects)
+    else:
+        _packed(world, specs, rng, num_objects)
+    world.settle(settle_steps)
+    return scene_contents(world)
+
+
+def scene_contents(world: World) -> list[PlacedObject]:
+    """The poses of the world's objects, in the order they were added."""
+    poses = world.object_poses()
+    return [
+        PlacedObject(
+            name=obj.name,
+            position=tuple(float(x) for x in poses[obj.body_id][0]),
+            orientation=tuple(float(x) for x in poses[obj.body_id][1]),
+        )
+        for obj in sorted(world.objects.values(), key=lambda o: o.index)
+    ]
