@@ -73,9 +73,11 @@ def assert_same(a, b):
 
 @pytest.mark.parametrize("scene,n", [("isolated", 1), ("pile", 3)])
 def test_same_seed_same_depth_and_same_outcomes(scene, n):
-    actions = np.random.default_rng(1).uniform(
-        [20, 20, -1.5, 10], [44, 44, 1.5, 40], size=(3, 4)
-    ).astype(np.float32)
+    actions = (
+        np.random.default_rng(1)
+        .uniform([20, 20, -1.5, 10], [44, 44, 1.5, 40], size=(3, 4))
+        .astype(np.float32)
+    )
     first = rollout(7, actions, scene=scene, num_objects=n, noise=True)
     second = rollout(7, actions, scene=scene, num_objects=n, noise=True)
     assert_same(first, second)
@@ -199,3 +201,28 @@ def test_default_camera_is_128_px_and_300_px_works():
     obs, _ = env.reset(seed=0)
     assert obs["depth"].shape == (300, 300)
     env.close()
+
+
+EPISODE_DIGEST = """
+import hashlib, gymnasium as gym, numpy as np, graspbench
+env = gym.make(graspbench.ENV_ID, image_size=64, scene="pile", num_objects=3, noise=True)
+obs, info = env.reset(seed=21)
+digest = hashlib.sha256(obs["depth"].tobytes() + repr(info).encode())
+for action in np.random.default_rng(0).uniform([16, 16, -1.5, 10], [48, 48, 1.5, 40], (3, 4)):
+    obs, *rest = env.step(action.astype(np.float32))
+    digest.update(obs["depth"].tobytes() + repr(rest).encode())
+print(digest.hexdigest())
+"""
+
+
+def test_episodes_replay_identically_across_processes():
+    import subprocess
+    import sys
+
+    digests = {
+        subprocess.run(
+            [sys.executable, "-c", EPISODE_DIGEST], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for _ in range(2)
+    }
+    assert len(digests) == 1 and len(digests.pop()) == 64

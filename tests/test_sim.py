@@ -95,7 +95,9 @@ def test_depth_noise_is_seeded_and_inpainted():
     assert np.array_equal(a, b) and a.dtype == np.float32
     assert a.min() > 0.4  # dropped pixels were filled, none reads 0
     assert 0.001 < float(np.std(a - depth)) < 0.004
-    holes = DepthNoise(sigma_m=0.0, dropout=0.05, inpaint=False).apply(depth, np.random.default_rng(3))
+    holes = DepthNoise(sigma_m=0.0, dropout=0.05, inpaint=False).apply(
+        depth, np.random.default_rng(3)
+    )
     assert (holes == 0).mean() == pytest.approx(0.05, abs=0.02)
 
 

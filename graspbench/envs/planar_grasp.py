@@ -223,8 +223,7 @@ class PlanarGraspEnv(gym.Env):
             config=self.execution,
         )
         settled = world.settle(AFTER_GRASP_SETTLE_STEPS)
-        blowup_now = self.world.prune()[1]
-        return attempt, world.removed[already_removed:], settled.blowup or blowup_now
+        return attempt, world.removed[already_removed:], attempt.blowup or settled.blowup
 
     def _observe(self) -> dict[str, np.ndarray]:
         self._image = self.camera.render(self.world.p)

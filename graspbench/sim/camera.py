@@ -240,4 +240,3 @@ class Camera:
     def optical_axis(self) -> np.ndarray:
         """Unit viewing direction (camera +z) in the world frame."""
         return self.pose[:3, 2].copy()
-

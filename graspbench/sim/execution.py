@@ -14,7 +14,7 @@ import numpy as np
 
 from graspbench.grasp import WorldGrasp
 from graspbench.sim.gripper import MAX_OPENING_M, Gripper, top_down_quaternion
-from graspbench.sim.world import TIME_STEP_S, World
+from graspbench.sim.world import TIME_STEP_S, World, body_state_is_bad
 
 EPSILON_M = 0.01
 """How far past the grasp point, along the optical axis, the fingertips go (the paper's 1 cm)."""
@@ -68,6 +68,8 @@ class GraspAttempt:
         z: Grasp point, world frame (m).
         yaw: Closing-axis angle about world +z (rad).
         opening: Commanded opening after clipping to MAX_OPENING_M (m).
+        blowup: The solver blew up during the attempt (the gripper's or an object's state
+            became non-finite or impossibly fast); such objects are removed and recorded.
     """
 
     success: bool
@@ -85,14 +87,16 @@ class GraspAttempt:
     z: float
     yaw: float
     opening: float
+    blowup: bool = False
 
     def as_dict(self) -> dict:
         """Plain-value form, e.g. for an environment's ``info``."""
         return asdict(self)
 
 
-def _straight_line(gripper: Gripper, world: World, start, end, orientation, speed: float,
-                   stop_on_contact: bool) -> tuple[set[int], bool]:
+def _straight_line(
+    gripper: Gripper, world: World, start, end, orientation, speed: float, stop_on_contact: bool
+) -> tuple[set[int], bool]:
     """Move the TCP target from ``start`` to ``end`` at ``speed``; optionally stop on contact.
 
     Returns:
@@ -159,9 +163,7 @@ def execute_grasp(
         for _ in range(config.converge_steps):
             world.step()
             touched |= gripper.touching()
-    collided = sorted(
-        names.get(body, str(body)) for body in touched if body != target_body
-    )
+    collided = sorted(names.get(body, str(body)) for body in touched if body != target_body)
 
     close_z = float(gripper.tcp_position()[2])
     gripper.start_closing()
@@ -194,10 +196,14 @@ def execute_grasp(
     grasped = max(held, key=lifted.get) if held else None
     final_opening = gripper.opening()
     best_rise = lifted[grasped] if grasped is not None else max(lifted.values(), default=0.0)
+    gripper_blowup = body_state_is_bad(
+        *p.getBasePositionAndOrientation(gripper.body_id), *p.getBaseVelocity(gripper.body_id)
+    )
 
     if grasped is not None:
         world.remove_object(grasped, "grasped")
     gripper.park()
+    blowup = world.prune()[1] or gripper_blowup
     return GraspAttempt(
         success=grasped is not None,
         object=names[grasped] if grasped is not None else None,
@@ -214,4 +220,5 @@ def execute_grasp(
         z=float(grasp.position[2]),
         yaw=float(grasp.yaw),
         opening=opening,
+        blowup=blowup,
     )

@@ -17,8 +17,9 @@ DEFAULT_DENSITY_KG_M3 = 500.0
 DEFAULT_FRICTION = 0.6
 SPINNING_FRICTION = 0.001
 """Torsional friction of every object: small, so a one-contact-patch grasp can still pivot."""
-ROLLING_FRICTION = 0.0001
-"""Rolling resistance: without some, round objects roll forever on the table."""
+ROLLING_FRICTION = 0.001
+"""Rolling resistance. At 1e-4 a dropped 12 cm rod rolled off the 0.3 m workspace in 10 of 20
+seeded drops; at 1e-3 it rolls at most 5 cm, like a dowel on a wooden table."""
 
 
 class ObjectLoadError(RuntimeError):
@@ -120,9 +121,7 @@ def load_object(
                 raise ObjectLoadError(f"object '{spec.name}': file not found: {path}")
     try:
         if spec.shape == "urdf":
-            body = client.loadURDF(
-                str(spec.path), position, orientation, globalScaling=spec.scale
-            )
+            body = client.loadURDF(str(spec.path), position, orientation, globalScaling=spec.scale)
         elif spec.shape in ("box", "cylinder", "mesh"):
             collision_kwargs, visual_kwargs = _shape_kwargs(spec)
             collision = client.createCollisionShape(**collision_kwargs)
@@ -158,9 +157,7 @@ def _box(name: str, x: float, y: float, z: float, friction: float, rgba) -> Obje
 
 
 def _cylinder(name: str, radius: float, height: float, friction: float, rgba) -> ObjectSpec:
-    return ObjectSpec(
-        name, "cylinder", (radius, height), friction=friction, rgba=rgba
-    )
+    return ObjectSpec(name, "cylinder", (radius, height), friction=friction, rgba=rgba)
 
 
 PRIMITIVES: tuple[ObjectSpec, ...] = (
@@ -205,4 +202,3 @@ def find_object(specs: tuple[ObjectSpec, ...], name: str) -> ObjectSpec:
         if spec.name == name:
             return spec
     raise KeyError(f"no object '{name}'; known: {', '.join(s.name for s in specs)}")
-

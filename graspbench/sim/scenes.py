@@ -89,10 +89,12 @@ def _isolated(world: World, specs, rng, settle_steps: int, object_name: str | No
     spec = _choose(specs, rng, 1, object_name)[0]
     for _ in range(ISOLATED_TRIES):
         xy = rng.uniform(-ISOLATED_RANGE_M, ISOLATED_RANGE_M, size=2)
-        _drop(world, spec, xy, random_quaternion(rng), floor_z=0.0)
-        world.settle(settle_steps)
-        if world.objects:
+        body = _drop(world, spec, xy, random_quaternion(rng), floor_z=0.0)
+        at_rest = world.settle(settle_steps).at_rest
+        if body in world.objects and at_rest:
             return
+        if body in world.objects:
+            world.remove_object(body, "unsettled")
     raise RuntimeError(f"object '{spec.name}' never came to rest in the workspace")
 
 
@@ -181,11 +183,12 @@ def build_scene(
         raise ValueError(f"unknown scene kind '{kind}': valid kinds are {', '.join(SCENE_KINDS)}")
     if kind == "isolated":
         _isolated(world, specs, rng, settle_steps, object_name)
-    elif kind == "pile":
-        _pile(world, specs, rng, num_objects)
     else:
-        _packed(world, specs, rng, num_objects)
-    world.settle(settle_steps)
+        if kind == "pile":
+            _pile(world, specs, rng, num_objects)
+        else:
+            _packed(world, specs, rng, num_objects)
+        world.settle(settle_steps)
     return scene_contents(world)
 
 

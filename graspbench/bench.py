@@ -1,0 +1,163 @@
+"""Performance benchmarks of the simulator, measured on the machine they run on.
+
+Figures: physics steps per second, milliseconds per depth render, and milliseconds per
+complete isolated grasp attempt (scene build + settle + render + execute + re-render).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspbench.envs.planar_grasp import PlanarGraspEnv
+from graspbench.grasp import Grasp
+from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX, Camera, CameraIntrinsics
+from graspbench.sim.gripper import Gripper
+from graspbench.sim.objects import PRIMITIVES
+from graspbench.sim.scenes import build_scene
+from graspbench.sim.world import World
+
+
+@dataclass(frozen=True)
+class SimBenchResult:
+    """Measured simulator speeds.
+
+    Attributes:
+        steps_per_s: Physics steps per second with ``step_objects`` objects and the gripper.
+        step_objects: Objects in the scene during the step measurement.
+        render_ms: Median milliseconds per depth render at ``image_size``.
+        image_size: Square camera side (px).
+        attempt_ms: Median milliseconds per complete isolated grasp attempt.
+        reset_ms: Median milliseconds of the scene build, settle and first render alone.
+        attempt_steps: Median physics steps per grasp execution.
+        successes: Successful attempts among ``attempts``.
+        attempts: Isolated attempts timed.
+    """
+
+    steps_per_s: float
+    step_objects: int
+    render_ms: float
+    image_size: int
+    attempt_ms: float
+    reset_ms: float
+    attempt_steps: float
+    successes: int
+    attempts: int
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        return [
+            f"physics: {self.steps_per_s:,.0f} steps/s ({self.step_objects} objects + gripper)",
+            f"depth render: {self.render_ms:.2f} ms at {self.image_size}x{self.image_size} px",
+            f"isolated attempt: {self.attempt_ms:.1f} ms median "
+            f"(reset {self.reset_ms:.1f} ms; {self.attempt_steps:.0f} steps per execution; "
+            f"{self.successes}/{self.attempts} aimed grasps succeeded)",
+        ]
+
+
+def _median_ms(samples: list[float]) -> float:
+    return 1000.0 * statistics.median(samples)
+
+
+def bench_steps(n_steps: int = 2400, n_objects: int = 5, seed: int = 0) -> float:
+    """Physics steps per second in a settled pile of ``n_objects`` with the gripper parked."""
+    world = World()
+    try:
+        Gripper(world.p)
+        build_scene(world, PRIMITIVES, "pile", n_objects, np.random.default_rng(seed))
+        start = time.perf_counter()
+        world.step(n_steps)
+        return n_steps / (time.perf_counter() - start)
+    finally:
+        world.close()
+
+
+def bench_render(image_size: int = DEFAULT_IMAGE_SIZE_PX, repeats: int = 50) -> float:
+    """Median milliseconds per depth render of a 5-object pile."""
+    world = World()
+    try:
+        Gripper(world.p)
+        build_scene(world, PRIMITIVES, "pile", 5, np.random.default_rng(0))
+        camera = Camera(CameraIntrinsics.for_view(image_size))
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            camera.render(world.p)
+            samples.append(time.perf_counter() - start)
+        return _median_ms(samples)
+    finally:
+        world.close()
+
+
+AIMED_OPENING_M = 0.08
+"""Opening of the benchmark's aimed grasps, measured on the table plane (m)."""
+
+
+def aimed_grasp(segmentation: np.ndarray, camera: Camera, rng: np.random.Generator) -> Grasp:
+    """A grasp at the object's pixel centroid, at a random angle, opened AIMED_OPENING_M.
+
+    A stand-in for a planner, so the benchmark times realistic attempts (contact, closing,
+    lifting) rather than misses on the empty table.
+    """
+    rows, cols = np.nonzero(segmentation > 0)
+    angle = float(rng.uniform(-np.pi / 2, np.pi / 2))
+    width = AIMED_OPENING_M / camera.metres_per_pixel(camera.position[2])
+    return Grasp(float(cols.mean()), float(rows.mean()), angle, width)
+
+
+def bench_attempts(
+    attempts: int = 30, image_size: int = DEFAULT_IMAGE_SIZE_PX, seed: int = 0
+) -> tuple[float, float, float, int]:
+    """Time complete isolated attempts through the environment.
+
+    Returns:
+        Median ms per attempt (reset + step), median ms per reset, median physics steps per
+        execution, and the number of successes.
+    """
+    env = PlanarGraspEnv(
+        image_size=image_size,
+        max_consecutive_failures=1,
+        observation_keys=("depth", "segmentation"),
+    )
+    rng = np.random.default_rng(seed)
+    attempt_s, reset_s, steps = [], [], []
+    successes = 0
+    try:
+        for i in range(attempts):
+            start = time.perf_counter()
+            obs, _ = env.reset(seed=seed + i)
+            reset_done = time.perf_counter()
+            grasp = aimed_grasp(obs["segmentation"], env.camera, rng)
+            _, reward, _, _, info = env.step(
+                np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+            )
+            end = time.perf_counter()
+            attempt_s.append(end - start)
+            reset_s.append(reset_done - start)
+            steps.append(info["steps"])
+            successes += int(reward)
+    finally:
+        env.close()
+    return _median_ms(attempt_s), _median_ms(reset_s), statistics.median(steps), successes
+
+
+def bench_sim(image_size: int = DEFAULT_IMAGE_SIZE_PX, attempts: int = 30) -> SimBenchResult:
+    """Run every simulator benchmark."""
+    n_objects = 5
+    steps_per_s = bench_steps(n_objects=n_objects)
+    render_ms = bench_render(image_size)
+    attempt_ms, reset_ms, attempt_steps, successes = bench_attempts(attempts, image_size)
+    return SimBenchResult(
+        steps_per_s=steps_per_s,
+        step_objects=n_objects,
+        render_ms=render_ms,
+        image_size=image_size,
+        attempt_ms=attempt_ms,
+        reset_ms=reset_ms,
+        attempt_steps=attempt_steps,
+        successes=successes,
+        attempts=attempts,
+    )

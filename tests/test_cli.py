@@ -1,0 +1,43 @@
+import subprocess
+import sys
+
+import pytest
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "graspbench.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_version():
+    result = run_cli("--version")
+    assert result.returncode == 0 and result.stdout.startswith("graspbench ")
+
+
+def test_bench_prints_measured_figures():
+    result = run_cli("bench", "--attempts", "2", "--image-size", "32")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert len(lines) == 3 and lines[0].startswith("physics: ")
+    assert "ms at 32x32 px" in lines[1] and "/2 aimed grasps" in lines[2]
+    assert result.stderr == ""  # PyBullet's banners are kept out of the output
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (("bench", "--image-size", "1"), "below the minimum 2"),
+        (("bench", "--attempts", "many"), "'many' is not a whole number"),
+        (("launch",), "invalid choice: 'launch'"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors(args, message):
+    result = run_cli(*args)
+    assert result.returncode == 2
+    assert result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in lines[0]
