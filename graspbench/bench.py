@@ -13,12 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspbench.envs.planar_grasp import PlanarGraspEnv
-from graspbench.grasp import Grasp
+from graspbench.grasp import Grasp, wrap_angle
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX, Camera, CameraIntrinsics
 from graspbench.sim.gripper import Gripper
-from graspbench.sim.objects import PRIMITIVES
+from graspbench.sim.objectsets import object_set
 from graspbench.sim.scenes import build_scene
 from graspbench.sim.world import World
+
+DEFAULT_OBJECTS = "household"
+"""Object set of the benchmark scenes."""
 
 
 @dataclass(frozen=True)
@@ -26,6 +29,7 @@ class SimBenchResult:
     """Measured simulator speeds.
 
     Attributes:
+        objects: Object set the scenes were drawn from.
         steps_per_s: Physics steps per second with ``step_objects`` objects and the gripper.
         step_objects: Objects in the scene during the step measurement.
         render_ms: Median milliseconds per depth render at ``image_size``.
@@ -37,6 +41,7 @@ class SimBenchResult:
         attempts: Isolated attempts timed.
     """
 
+    objects: str
     steps_per_s: float
     step_objects: int
     render_ms: float
@@ -50,7 +55,8 @@ class SimBenchResult:
     def lines(self) -> list[str]:
         """Human-readable report lines."""
         return [
-            f"physics: {self.steps_per_s:,.0f} steps/s ({self.step_objects} objects + gripper)",
+            f"physics: {self.steps_per_s:,.0f} steps/s "
+            f"({self.step_objects} {self.objects} objects + gripper)",
             f"depth render: {self.render_ms:.2f} ms at {self.image_size}x{self.image_size} px",
             f"isolated attempt: {self.attempt_ms:.1f} ms median "
             f"(reset {self.reset_ms:.1f} ms; {self.attempt_steps:.0f} steps per execution; "
@@ -62,12 +68,14 @@ def _median_ms(samples: list[float]) -> float:
     return 1000.0 * statistics.median(samples)
 
 
-def bench_steps(n_steps: int = 2400, n_objects: int = 5, seed: int = 0) -> float:
+def bench_steps(
+    objects: str = DEFAULT_OBJECTS, n_steps: int = 2400, n_objects: int = 5, seed: int = 0
+) -> float:
     """Physics steps per second in a settled pile of ``n_objects`` with the gripper parked."""
     world = World()
     try:
         Gripper(world.p)
-        build_scene(world, PRIMITIVES, "pile", n_objects, np.random.default_rng(seed))
+        build_scene(world, object_set(objects), "pile", n_objects, np.random.default_rng(seed))
         start = time.perf_counter()
         world.step(n_steps)
         return n_steps / (time.perf_counter() - start)
@@ -75,12 +83,14 @@ def bench_steps(n_steps: int = 2400, n_objects: int = 5, seed: int = 0) -> float
         world.close()
 
 
-def bench_render(image_size: int = DEFAULT_IMAGE_SIZE_PX, repeats: int = 50) -> float:
+def bench_render(
+    objects: str = DEFAULT_OBJECTS, image_size: int = DEFAULT_IMAGE_SIZE_PX, repeats: int = 50
+) -> float:
     """Median milliseconds per depth render of a 5-object pile."""
     world = World()
     try:
         Gripper(world.p)
-        build_scene(world, PRIMITIVES, "pile", 5, np.random.default_rng(0))
+        build_scene(world, object_set(objects), "pile", 5, np.random.default_rng(0))
         camera = Camera(CameraIntrinsics.for_view(image_size))
         samples = []
         for _ in range(repeats):
@@ -96,20 +106,28 @@ AIMED_OPENING_M = 0.08
 """Opening of the benchmark's aimed grasps, measured on the table plane (m)."""
 
 
-def aimed_grasp(segmentation: np.ndarray, camera: Camera, rng: np.random.Generator) -> Grasp:
-    """A grasp at the object's pixel centroid, at a random angle, opened AIMED_OPENING_M.
+def aimed_grasp(segmentation: np.ndarray, camera: Camera) -> Grasp:
+    """A grasp at the object's pixel centroid across its narrowest image axis.
 
     A stand-in for a planner, so the benchmark times realistic attempts (contact, closing,
-    lifting) rather than misses on the empty table.
+    lifting) rather than misses on the empty table: the closing axis is the minor principal
+    axis of the object's pixels, the opening AIMED_OPENING_M.
     """
     rows, cols = np.nonzero(segmentation > 0)
-    angle = float(rng.uniform(-np.pi / 2, np.pi / 2))
+    points = np.column_stack([cols, rows]).astype(float)
+    centre = points.mean(axis=0)
+    _, vectors = np.linalg.eigh(np.cov((points - centre).T))
+    minor = vectors[:, 0]  # eigenvalues ascend: the first vector spans the narrow side
+    angle = wrap_angle(float(np.arctan2(-minor[1], minor[0])))
     width = AIMED_OPENING_M / camera.metres_per_pixel(camera.position[2])
-    return Grasp(float(cols.mean()), float(rows.mean()), angle, width)
+    return Grasp(float(centre[0]), float(centre[1]), angle, width)
 
 
 def bench_attempts(
-    attempts: int = 30, image_size: int = DEFAULT_IMAGE_SIZE_PX, seed: int = 0
+    objects: str = DEFAULT_OBJECTS,
+    attempts: int = 30,
+    image_size: int = DEFAULT_IMAGE_SIZE_PX,
+    seed: int = 0,
 ) -> tuple[float, float, float, int]:
     """Time complete isolated attempts through the environment.
 
@@ -118,11 +136,11 @@ def bench_attempts(
         execution, and the number of successes.
     """
     env = PlanarGraspEnv(
+        objects=objects,
         image_size=image_size,
         max_consecutive_failures=1,
         observation_keys=("depth", "segmentation"),
     )
-    rng = np.random.default_rng(seed)
     attempt_s, reset_s, steps = [], [], []
     successes = 0
     try:
@@ -130,7 +148,7 @@ def bench_attempts(
             start = time.perf_counter()
             obs, _ = env.reset(seed=seed + i)
             reset_done = time.perf_counter()
-            grasp = aimed_grasp(obs["segmentation"], env.camera, rng)
+            grasp = aimed_grasp(obs["segmentation"], env.camera)
             _, reward, _, _, info = env.step(
                 np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
             )
@@ -144,13 +162,16 @@ def bench_attempts(
     return _median_ms(attempt_s), _median_ms(reset_s), statistics.median(steps), successes
 
 
-def bench_sim(image_size: int = DEFAULT_IMAGE_SIZE_PX, attempts: int = 30) -> SimBenchResult:
-    """Run every simulator benchmark."""
+def bench_sim(
+    objects: str = DEFAULT_OBJECTS, image_size: int = DEFAULT_IMAGE_SIZE_PX, attempts: int = 30
+) -> SimBenchResult:
+    """Run every simulator benchmark on one object set."""
     n_objects = 5
-    steps_per_s = bench_steps(n_objects=n_objects)
-    render_ms = bench_render(image_size)
-    attempt_ms, reset_ms, attempt_steps, successes = bench_attempts(attempts, image_size)
+    steps_per_s = bench_steps(objects, n_objects=n_objects)
+    render_ms = bench_render(objects, image_size)
+    attempt_ms, reset_ms, attempt_steps, successes = bench_attempts(objects, attempts, image_size)
     return SimBenchResult(
+        objects=objects,
         steps_per_s=steps_per_s,
         step_objects=n_objects,
         render_ms=render_ms,

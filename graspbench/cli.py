@@ -7,12 +7,36 @@ import sys
 
 from graspbench import __version__
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
+from graspbench.sim.objects import ObjectLoadError
+from graspbench.sim.objectsets import UnknownObjectSetError
+
+
+def _objects_list(args: argparse.Namespace) -> int:
+    from graspbench.sim.objectsets import object_set
+
+    for spec in object_set(args.set):
+        print(spec.name)
+    return 0
+
+
+def _objects_check(args: argparse.Namespace) -> int:
+    from graspbench.objects_report import check_report
+
+    return check_report(args.set, seed=args.seed)
+
+
+def _objects_build(args: argparse.Namespace) -> int:
+    from graspbench.sim.build_objects import build_set
+
+    print(build_set(args.set))
+    return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
     from graspbench.bench import bench_sim
 
-    for line in bench_sim(image_size=args.image_size, attempts=args.attempts).lines():
+    result = bench_sim(objects=args.objects, image_size=args.image_size, attempts=args.attempts)
+    for line in result.lines():
         print(line)
     return 0
 
@@ -44,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Benchmark planar grasp planners in a PyBullet simulation.",
     )
     parser.add_argument("--version", action="version", version=f"graspbench {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     commands = parser.add_subparsers(
         dest="command", required=True, metavar="COMMAND", parser_class=_Parser
     )
@@ -56,12 +81,38 @@ def build_parser() -> argparse.ArgumentParser:
         help="square camera image side in pixels (default: %(default)s)",
     )
     bench.add_argument(
+        "--objects",
+        default="household",
+        metavar="SET|DIR",
+        help="object set or folder the scenes are drawn from (default: %(default)s)",
+    )
+    bench.add_argument(
         "--attempts",
         type=_positive(1),
         default=30,
         help="isolated grasp attempts to time (default: %(default)s)",
     )
     bench.set_defaults(handler=_bench)
+
+    objects = commands.add_parser("objects", help="list, check or build object sets")
+    actions = objects.add_subparsers(
+        dest="action", required=True, metavar="ACTION", parser_class=_Parser
+    )
+    listing = actions.add_parser("list", help="print the objects of a set, one per line")
+    listing.add_argument("set", metavar="SET|DIR", help="set name or object folder")
+    listing.set_defaults(handler=_objects_list)
+    check = actions.add_parser(
+        "check",
+        help="drop each object, check it rests and fits, and that an oracle grasp lifts it",
+    )
+    check.add_argument("set", metavar="SET|DIR", help="set name or object folder")
+    check.add_argument("--seed", type=int, default=0, help="drop and sampling seed (default 0)")
+    check.set_defaults(handler=_objects_check)
+    build = actions.add_parser(
+        "build", help="regenerate a shipped set under objects/ (offline; runs CoACD)"
+    )
+    build.add_argument("set", choices=("household", "adversarial", "train"))
+    build.set_defaults(handler=_objects_build)
     return parser
 
 
@@ -69,7 +120,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``graspbench`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    return args.handler(args)
+    try:
+        return args.handler(args)
+    except (ObjectLoadError, UnknownObjectSetError) as exc:
+        if args.debug:
+            raise
+        print(f"graspbench: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ if TYPE_CHECKING:
 
 MAX_WIDTH_PX = 150.0
 """Largest image-space grasp width (px), as in the paper; also the width normaliser."""
+ANGLE_TOLERANCE_RAD = 1e-9
+"""Rounding slack allowed on the [-pi/2, pi/2] angle range."""
 JAW_SIZE_FRACTION = 0.5
 """Rectangle side across the closing axis, as a fraction of the width (Cornell/Jacquard)."""
 
@@ -57,7 +59,11 @@ class Grasp:
         values = (self.u, self.v, self.angle, self.width, self.quality)
         if not all(math.isfinite(x) for x in values):
             raise ValueError(f"grasp has a non-finite value: {self}")
-        if not -math.pi / 2 - 1e-9 <= self.angle <= math.pi / 2 + 1e-9:
+        if (
+            not -math.pi / 2 - ANGLE_TOLERANCE_RAD
+            <= self.angle
+            <= math.pi / 2 + ANGLE_TOLERANCE_RAD
+        ):
             raise ValueError(f"grasp angle {self.angle} rad is outside [-pi/2, pi/2]")
         if not 0.0 <= self.width <= MAX_WIDTH_PX:
             raise ValueError(f"grasp width {self.width} px is outside [0, {MAX_WIDTH_PX}]")

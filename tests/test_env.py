@@ -18,6 +18,7 @@ NORMALISED_BOX_ADVICE = "symmetric and normalized space"
 
 def make(**kwargs):
     kwargs.setdefault("image_size", SIZE)
+    kwargs.setdefault("objects", "primitives")
     return gym.make(graspbench.ENV_ID, **kwargs)
 
 
@@ -86,16 +87,19 @@ def test_same_seed_same_depth_and_same_outcomes(scene, n):
 
 
 def test_seeded_reset_is_independent_of_history():
+    action = np.array([30, 34, 0.4, 25], dtype=np.float32)
     env = make(scene="pile", num_objects=2)
     env.reset(seed=3)
     env.step(env.action_space.sample())
     env.reset(seed=99)
-    depth_after_history = env.reset(seed=3)[0]["depth"]
+    after_history = [env.reset(seed=3), env.step(action)]
     env.close()
     fresh = make(scene="pile", num_objects=2)
-    depth_fresh = fresh.reset(seed=3)[0]["depth"]
+    from_fresh = [fresh.reset(seed=3), fresh.step(action)]
     fresh.close()
-    assert np.array_equal(depth_after_history, depth_fresh)
+    for (obs_a, *rest_a), (obs_b, *rest_b) in zip(after_history, from_fresh, strict=True):
+        assert np.array_equal(obs_a["depth"], obs_b["depth"])
+        assert repr(rest_a) == repr(rest_b)
 
 
 def cube_grasp(env, info, opening):
@@ -175,7 +179,7 @@ def test_close_twice_and_two_envs_coexist():
     "kwargs,match",
     [
         ({"scene": "heap"}, "valid scenes are isolated, pile, packed"),
-        ({"object_set": "nope"}, "unknown object set 'nope'"),
+        ({"objects": "nope"}, "unknown object set 'nope'"),
         ({"num_objects": 0}, "num_objects"),
         ({"observation_keys": ("depth", "normals")}, "observation_keys"),
     ],
@@ -190,6 +194,27 @@ def test_bad_action_is_a_clear_error():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="4 finite numbers"):
         env.step([1.0, np.nan, 0.0, 3.0])
+    env.close()
+
+
+def test_no_depth_reading_fails_without_executing():
+    from graspbench.sim.camera import DepthNoise
+
+    env = make(noise=DepthNoise(sigma_m=0.0, dropout=0.2, inpaint=False))
+    obs, _ = env.reset(seed=0)
+    row, col = np.argwhere(obs["depth"] == 0)[0]
+    _, reward, _, _, info = env.step(np.array([col, row, 0.0, 20], dtype=np.float32))
+    assert reward == 0.0 and info["no_depth"] and info["steps"] == 0
+    env.close()
+
+
+def test_non_square_images_see_the_whole_workspace():
+    env = make(image_size=(48, 80))
+    obs, info = env.reset(seed=0)
+    assert obs["depth"].shape == (48, 80)
+    camera = env.unwrapped.camera
+    u, v, _ = camera.project(np.array([[0.15, 0.15, 0.0], [-0.15, -0.15, 0.0]]))
+    assert (0 <= u).all() and (u <= 79).all() and (0 <= v).all() and (v <= 47).all()
     env.close()
 
 

@@ -9,10 +9,8 @@ from graspbench.sim.objects import (
     PRIMITIVES,
     ObjectLoadError,
     ObjectSpec,
-    UnknownObjectSetError,
     find_object,
     load_object,
-    object_set,
 )
 from graspbench.sim.scenes import build_scene
 from graspbench.sim.world import World
@@ -57,7 +55,7 @@ def test_objects_leaving_the_workspace_are_removed_and_recorded(world):
     assert world.removed == result.removed and body not in world.objects
 
 
-def test_blowup_is_detected(world):
+def test_prune_detects_a_blowup(world):
     body = place_box(world)
     world.p.resetBaseVelocity(body, (0.0, 0.0, 1e4))
     removed, blowup = world.prune()
@@ -173,15 +171,10 @@ def test_scenes_hold_objects_at_rest_in_the_workspace(world, kind, count):
     if kind == "pile":  # every dropped object is either in the scene or recorded as removed
         assert len(placed) + len(world.removed) == count
     for obj in placed:
-        assert world.in_workspace(obj.position) and obj.position[2] > 0
+        assert world.in_workspace(obj.position)
+        body = next(b for b, o in world.objects.items() if o.index == obj.index)
+        assert world.p.getContactPoints(bodyA=body)  # resting on the table or on an object
     assert world.objects_at_rest()
-
-
-def test_object_set_lookup_errors(tmp_path):
-    with pytest.raises(UnknownObjectSetError, match="valid names are primitives"):
-        object_set("no_such_set")
-    with pytest.raises(UnknownObjectSetError, match="no .urdf"):
-        object_set(tmp_path)
 
 
 def test_unloadable_objects_name_the_file(world, tmp_path):
@@ -194,14 +187,61 @@ def test_unloadable_objects_name_the_file(world, tmp_path):
         load_object(world.p, ObjectSpec("broken", "urdf", path=str(broken)), (0, 0, 0.1))
 
 
-def test_urdf_folder_is_an_object_set(world, tmp_path):
-    import shutil
+@pytest.mark.parametrize("size", [(64, 64), (128, 128), (96, 64), (300, 300), (50, 81)])
+def test_rendered_edges_match_projection(world, size):
+    """Off-centre box tops: the covered pixel centres lie exactly inside the projected edges."""
+    spec = ObjectSpec("box", "box", (0.05, 0.03, 0.04))
+    camera = Camera(CameraIntrinsics.for_view(*size))
+    for x, y in [(0.08, 0.05), (-0.06, 0.09), (0.02, -0.1)]:
+        world.reset()
+        body = load_object(world.p, spec, (x, y, 0.0201))
+        world.add_object(body, "box")
+        world.settle()
+        top = world.p.getAABB(body)[1][2]
+        mask = camera.render(world.p).depth < camera.position[2] - top + 0.0015
+        cols, rows = np.flatnonzero(mask.any(axis=0)), np.flatnonzero(mask.any(axis=1))
+        u, v, _ = camera.project(
+            np.array([[x - 0.025, y - 0.015, top], [x + 0.025, y + 0.015, top]])
+        )
+        offsets = [cols[0] - u.min(), u.max() - cols[-1], rows[0] - v.min(), v.max() - rows[-1]]
+        assert all(-0.15 < o < 1.15 for o in offsets), offsets
 
-    import pybullet_data
 
-    shutil.copy(f"{pybullet_data.getDataPath()}/cube_small.urdf", tmp_path / "cube_small.urdf")
-    shutil.copy(f"{pybullet_data.getDataPath()}/cube.obj", tmp_path / "cube.obj")
-    specs = object_set(tmp_path)
-    assert [s.name for s in specs] == ["cube_small"]
-    placed = build_scene(world, specs, "isolated", 1, np.random.default_rng(0))
-    assert placed[0].name == "cube_small"
+def test_fingers_landing_on_a_lying_rod_stop_the_descent(world, gripper):
+    rod = find_object(PRIMITIVES, "rod")
+    orientation = world.p.getQuaternionFromEuler((np.pi / 2, 0.0, 0.3))
+    body = load_object(world.p, rod, (0.0, 0.0, rod.size[0] + 0.001), orientation)
+    world.add_object(body, "rod")
+    world.settle()
+    z_before = world.p.getBasePositionAndOrientation(body)[0][2]
+    top = world.p.getAABB(body)[1][2]
+    # The rod's axis lies at yaw 0.3 - pi/2. Closing along it with a 5 cm opening puts
+    # both fingers on the 12 cm rod.
+    along = 0.3 - np.pi / 2
+    attempt = execute_grasp(
+        world, gripper, WorldGrasp(np.array([0.0, 0.0, top]), along, 0.05), target_body=body
+    )
+    assert attempt.contact_stop and not attempt.success
+    assert attempt.close_z > z_before  # stopped on top, not pushed through it
+    assert world.p.getBasePositionAndOrientation(body)[0][2] > z_before - 0.002
+
+
+def test_pile_objects_never_start_inside_the_box_walls(world):
+    from graspbench.sim import scenes
+
+    calls = []
+    original = scenes._place_above
+
+    def spy(*args, **kwargs):
+        body = original(*args, **kwargs)
+        calls.append(body)
+        return body
+
+    scenes._place_above = spy
+    try:
+        build_scene(world, PRIMITIVES, "pile", 8, np.random.default_rng(2))
+    finally:
+        scenes._place_above = original
+    assert len(calls) == 8
+    assert len(world.objects) + len(world.removed) == 8
+    assert not world.removed

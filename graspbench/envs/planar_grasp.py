@@ -17,6 +17,7 @@ from graspbench.grasp import MAX_WIDTH_PX, Grasp, grasp_to_world
 from graspbench.sim.camera import (
     DEFAULT_IMAGE_SIZE_PX,
     FAR_M,
+    NEAR_M,
     Camera,
     CameraIntrinsics,
     DepthNoise,
@@ -24,7 +25,7 @@ from graspbench.sim.camera import (
 )
 from graspbench.sim.execution import ExecutionConfig, GraspAttempt, execute_grasp
 from graspbench.sim.gripper import Gripper
-from graspbench.sim.objects import object_set as resolve_object_set
+from graspbench.sim.objectsets import object_set
 from graspbench.sim.scenes import SCENE_KINDS, build_scene, scene_contents
 from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
 
@@ -35,6 +36,8 @@ DEFAULT_MAX_CONSECUTIVE_FAILURES = 5
 """The paper's clutter-removal rule: a round ends after 5 failed grasps in a row."""
 AFTER_GRASP_SETTLE_STEPS = 480
 """Budget for the remaining objects to settle after an attempt (2 s)."""
+RENDER_FPS = 2
+"""Playback rate for recorded episodes: one grasp attempt per frame."""
 SUCCESS_BGR = (40, 200, 40)
 FAILURE_BGR = (40, 40, 220)
 
@@ -43,8 +46,8 @@ class PlanarGraspEnv(gym.Env):
     """A table with objects, a free-floating parallel-jaw gripper and a top-down depth camera.
 
     Args:
-        object_set: A built-in object set name (see ``graspbench.sim.objects.BUILTIN_SETS``)
-            or a folder of URDF files.
+        objects: An object set: ``household``, ``adversarial``, ``train``, ``primitives``,
+            or a folder of .obj/.stl/.urdf files (see ``graspbench.sim.objectsets``).
         scene: ``"isolated"``, ``"pile"`` or ``"packed"``.
         num_objects: Objects per scene (isolated scenes always hold one).
         image_size: Square side, or (height, width), of the camera image (px).
@@ -74,11 +77,11 @@ class PlanarGraspEnv(gym.Env):
         attempt record of ``graspbench.sim.execution.GraspAttempt`` and ``blowup``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
     def __init__(
         self,
-        object_set: str = "primitives",
+        objects: str = "household",
         scene: str = "isolated",
         num_objects: int = 1,
         image_size: int | tuple[int, int] = DEFAULT_IMAGE_SIZE_PX,
@@ -104,7 +107,7 @@ class PlanarGraspEnv(gym.Env):
                 f"observation_keys must be a non-empty subset of {OBSERVATION_KEYS}, "
                 f"got {observation_keys}"
             )
-        self.specs = resolve_object_set(object_set)
+        self.specs = object_set(objects)
         self.scene = scene
         self.num_objects = 1 if scene == "isolated" else num_objects
         height, width = (image_size, image_size) if np.isscalar(image_size) else image_size
@@ -211,15 +214,20 @@ class PlanarGraspEnv(gym.Env):
         k = self.camera.intrinsics
         col = int(np.clip(round(grasp.u), 0, k.width - 1))
         row = int(np.clip(round(grasp.v), 0, k.height - 1))
-        world_grasp = grasp_to_world(grasp, self.camera, float(self._depth[row, col]))
+        depth = float(self._depth[row, col])
         body = int(self._image.segmentation[row, col])
+        target = body if body in world.objects else None
         already_removed = len(world.removed)
+        if not NEAR_M < depth < FAR_M:
+            # A real sensor's dropout: no point to aim at, so the attempt fails unexecuted.
+            attempt = GraspAttempt.without_depth(world.objects[target].name if target else None)
+            return attempt, [], False
         attempt = execute_grasp(
             world,
             self._gripper,
-            world_grasp,
+            grasp_to_world(grasp, self.camera, depth),
             approach_axis=self.camera.optical_axis,
-            target_body=body if body in world.objects else None,
+            target_body=target,
             config=self.execution,
         )
         settled = world.settle(AFTER_GRASP_SETTLE_STEPS)

@@ -24,8 +24,11 @@ DEFAULT_VIEW_SIZE_M = 0.32
 """Side of the square the default camera sees on the table top (m): the 0.3 m workspace
 plus a margin, at every resolution."""
 NEAR_M = 0.1
+"""Near clipping plane (m); a depth at or below it is no reading (dropout reads 0)."""
 FAR_M = 1.0
-"""Near and far clipping planes (m); FAR_M is also the largest depth value returned."""
+"""Far clipping plane (m), also the largest depth value returned."""
+INPAINT_RADIUS_PX = 1
+"""Neighbourhood radius of the inpainting that fills dropped pixels (px)."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ class CameraIntrinsics:
         view_size_m: float = DEFAULT_VIEW_SIZE_M,
         distance_m: float = DEFAULT_CAMERA_HEIGHT_M,
     ) -> CameraIntrinsics:
-        """Intrinsics whose image spans ``view_size_m`` along its larger side at ``distance_m``.
+        """Intrinsics whose image spans at least ``view_size_m`` both ways at ``distance_m``.
 
         Args:
             width: Image width (px).
@@ -67,7 +70,7 @@ class CameraIntrinsics:
         height = width if height is None else height
         if width < 2 or height < 2:
             raise ValueError(f"image size must be at least 2x2 px, got {width}x{height}")
-        f = max(width, height) * distance_m / view_size_m
+        f = min(width, height) * distance_m / view_size_m
         return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
 
     @property
@@ -133,7 +136,9 @@ def inpaint_depth(depth: np.ndarray, missing: np.ndarray) -> np.ndarray:
     scale = float(depth.max()) or 1.0
     mask = missing.astype(np.uint8)
     # OpenCV inpaints float32 images best when they are normalised to [0, 1].
-    filled = cv2.inpaint((depth / scale).astype(np.float32), mask, 1, cv2.INPAINT_NS)
+    filled = cv2.inpaint(
+        (depth / scale).astype(np.float32), mask, INPAINT_RADIUS_PX, cv2.INPAINT_NS
+    )
     return (filled * scale).astype(np.float32)
 
 
@@ -176,11 +181,12 @@ class Camera:
     def _gl_projection_matrix(self) -> list[float]:
         k = self.intrinsics
         w, h, n, f = k.width, k.height, NEAR_M, FAR_M
-        # OpenGL's pixel grid puts pixel centres at half-integers, OpenCV's at integers.
+        # Offsets measured against TinyRenderer's rasteriser: with these, the first pixel
+        # covered by an edge lies within one pixel past the edge's projection, in u and v.
         proj = np.array(
             [
-                [2 * k.fx / w, 0.0, 1 - 2 * (k.cx + 0.5) / w, 0.0],
-                [0.0, 2 * k.fy / h, 2 * (k.cy + 0.5) / h - 1, 0.0],
+                [2 * k.fx / w, 0.0, 1 - 2 * k.cx / w, 0.0],
+                [0.0, 2 * k.fy / h, 2 * (k.cy + 1) / h - 1, 0.0],
                 [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
                 [0.0, 0.0, -1.0, 0.0],
             ]

@@ -13,7 +13,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from graspbench.grasp import WorldGrasp
-from graspbench.sim.gripper import MAX_OPENING_M, Gripper, top_down_quaternion
+from graspbench.sim.gripper import (
+    DESCENT_STOP_FORCE_N,
+    MAX_OPENING_M,
+    Gripper,
+    top_down_quaternion,
+)
 from graspbench.sim.world import TIME_STEP_S, World, body_state_is_bad
 
 EPSILON_M = 0.01
@@ -70,6 +75,7 @@ class GraspAttempt:
         opening: Commanded opening after clipping to MAX_OPENING_M (m).
         blowup: The solver blew up during the attempt (the gripper's or an object's state
             became non-finite or impossibly fast); such objects are removed and recorded.
+        no_depth: The grasp centre had no depth reading, so nothing was executed.
     """
 
     success: bool
@@ -88,6 +94,30 @@ class GraspAttempt:
     yaw: float
     opening: float
     blowup: bool = False
+    no_depth: bool = False
+
+    @classmethod
+    def without_depth(cls, target: str | None) -> GraspAttempt:
+        """The failed, unexecuted attempt at a pixel without a depth reading."""
+        nan = float("nan")
+        return cls(
+            success=False,
+            object=None,
+            target=target,
+            collision=False,
+            collided_with=(),
+            contact_stop=False,
+            close_z=nan,
+            final_opening=0.0,
+            lift_height=0.0,
+            steps=0,
+            x=nan,
+            y=nan,
+            z=nan,
+            yaw=nan,
+            opening=0.0,
+            no_depth=True,
+        )
 
     def as_dict(self) -> dict:
         """Plain-value form, e.g. for an environment's ``info``."""
@@ -105,13 +135,13 @@ def _straight_line(
     start, end = np.asarray(start, float), np.asarray(end, float)
     distance = float(np.linalg.norm(end - start))
     n_steps = max(1, math.ceil(distance / (speed * TIME_STEP_S)))
+    direction = (end - start) / max(distance, 1e-12)
     touched: set[int] = set()
     for i in range(1, n_steps + 1):
         gripper.move_to(start + (end - start) * (i / n_steps), orientation)
         world.step()
-        contacts = gripper.touching()
-        touched |= contacts
-        if stop_on_contact and contacts:
+        touched |= gripper.touching()
+        if stop_on_contact and gripper.resisting_force(direction) > DESCENT_STOP_FORCE_N:
             gripper.move_to(gripper.tcp_position(), orientation)
             return touched, True
     return touched, False
@@ -164,6 +194,7 @@ def execute_grasp(
             world.step()
             touched |= gripper.touching()
     collided = sorted(names.get(body, str(body)) for body in touched if body != target_body)
+    blowup = world.prune()[1]
 
     close_z = float(gripper.tcp_position()[2])
     gripper.start_closing()
@@ -171,6 +202,7 @@ def execute_grasp(
         world.step()
         if gripper.finger_speed() < config.close_still_m_s:
             break
+    blowup |= world.prune()[1]
 
     lift_from = gripper.tcp_position()
     _straight_line(
@@ -183,10 +215,12 @@ def execute_grasp(
         stop_on_contact=False,
     )
     world.step(config.hold_steps)
+    blowup |= world.prune()[1]
 
     lifted = {
         body: p.getBasePositionAndOrientation(body)[0][2] - z0
         for body, z0 in heights_before.items()
+        if body in world.objects
     }
     held = [
         body
@@ -203,7 +237,7 @@ def execute_grasp(
     if grasped is not None:
         world.remove_object(grasped, "grasped")
     gripper.park()
-    blowup = world.prune()[1] or gripper_blowup
+    blowup |= world.prune()[1] or gripper_blowup
     return GraspAttempt(
         success=grasped is not None,
         object=names[grasped] if grasped is not None else None,

@@ -31,6 +31,12 @@ OPENING_HOLD_FORCE_N = 100.0
 CONSTRAINT_FORCE_N = 500.0
 """Force limit of the constraint that carries the gripper (N): enough to lift 0.5 kg fast,
 small enough that a collision cannot drive the solver into a blow-up."""
+CONTACT_FORCE_N = 0.1
+"""A contact counts once it carries more than this normal force (N) or penetrates. Bullet
+reports load-carrying contacts at small positive distances, so distance alone misses them."""
+DESCENT_STOP_FORCE_N = 2.0
+"""The descent stops once contacts push back against the approach with this force (N);
+a finger brushing a side wall pushes sideways and does not stop it."""
 PARK_POSITION_M = (1.5, 1.5, 1.0)
 """Where the gripper waits between grasps: off the table and outside the camera's view."""
 
@@ -75,7 +81,10 @@ class Gripper:
             )
         # PyBullet places a body's base at its centre of mass; the constraint pivots at the
         # TCP, which sits -inertial_offset from it in the base frame.
-        self._inertial_offset = np.asarray(client.getDynamicsInfo(self.body_id, -1)[3])
+        dynamics = client.getDynamicsInfo(self.body_id, -1)
+        self._inertial_offset = np.asarray(dynamics[3])
+        if not np.allclose(dynamics[4], (0.0, 0.0, 0.0, 1.0)):
+            raise RuntimeError(f"{_URDF}: the palm's inertial frame must not be rotated")
         self.constraint_id = client.createConstraint(
             parentBodyUniqueId=self.body_id,
             parentLinkIndex=-1,
@@ -157,22 +166,32 @@ class Gripper:
         states = self._p.getJointStates(self.body_id, self.finger_joints)
         return max(abs(state[1]) for state in states)
 
+    def contacts(self, body_id: int | None = None, link: int | None = None) -> list[tuple]:
+        """The gripper's load-carrying contacts, as PyBullet contact tuples.
+
+        Args:
+            body_id: Only contacts with this body.
+            link: Only contacts on this gripper link.
+        """
+        kwargs = {"bodyA": self.body_id}
+        if body_id is not None:
+            kwargs["bodyB"] = body_id
+        if link is not None:
+            kwargs["linkIndexA"] = link
+        return [
+            c for c in self._p.getContactPoints(**kwargs) if c[9] > CONTACT_FORCE_N or c[8] < 0.0
+        ]
+
     def touching(self) -> set[int]:
-        """Ids of the bodies the gripper is in contact with (penetration or touch)."""
-        return {
-            contact[2]
-            for contact in self._p.getContactPoints(bodyA=self.body_id)
-            if contact[8] <= 0.0
-        }
+        """Ids of the bodies the gripper is in load-carrying contact with."""
+        return {contact[2] for contact in self.contacts()}
+
+    def resisting_force(self, direction) -> float:
+        """Summed contact force (N) pushing the gripper back against unit ``direction``."""
+        direction = np.asarray(direction, dtype=float)
+        # contact[7] is the normal on the other body, pointing towards the gripper.
+        return float(sum(c[9] * max(0.0, -float(np.dot(c[7], direction))) for c in self.contacts()))
 
     def held_between_fingers(self, body_id: int) -> bool:
-        """True if ``body_id`` touches both finger links."""
-        return all(
-            any(
-                c[8] <= 0.0
-                for c in self._p.getContactPoints(
-                    bodyA=self.body_id, bodyB=body_id, linkIndexA=link
-                )
-            )
-            for link in self.finger_joints
-        )
+        """True if ``body_id`` has a load-carrying contact with both finger links."""
+        return all(self.contacts(body_id, link) for link in self.finger_joints)

@@ -26,10 +26,6 @@ class ObjectLoadError(RuntimeError):
     """An object's files could not be loaded; the message names the file and why."""
 
 
-class UnknownObjectSetError(ValueError):
-    """An object set name that is neither built in nor an existing folder."""
-
-
 @dataclass(frozen=True)
 class ObjectSpec:
     """How to build one object.
@@ -47,6 +43,12 @@ class ObjectSpec:
             parts are separate ``o`` groups; defaults to ``path``.
         scale: Uniform scale applied to ``mesh`` and ``urdf`` files.
         rgba: Colour for primitives and meshes.
+        extents: Axis-aligned extents of the object in its own frame (m), if known.
+        convex_parts: Convex parts of its collision shape.
+        antipodal_fraction: Share of its surface points with an antipodal partner at
+            friction 0.5 within the gripper's opening (see ``meshes.antipodal_fraction``).
+        source: Where it comes from (generator recipe and seed, or a pybullet_data path).
+        licence: Licence of its geometry.
     """
 
     name: str
@@ -58,6 +60,11 @@ class ObjectSpec:
     collision_path: str | None = None
     scale: float = 1.0
     rgba: tuple[float, float, float, float] = (0.2, 0.45, 0.8, 1.0)
+    extents: tuple[float, float, float] | None = None
+    convex_parts: int = 1
+    antipodal_fraction: float | None = None
+    source: str = "graspbench"
+    licence: str = "MIT"
 
     def volume(self) -> float:
         """Volume of a primitive (m^3)."""
@@ -115,6 +122,8 @@ def load_object(
     Raises:
         ObjectLoadError: If a file is missing or PyBullet cannot parse it.
     """
+    if spec.shape == "mesh" and spec.mass is None:
+        raise ObjectLoadError(f"object '{spec.name}': a mesh object needs a mass")
     if spec.shape in ("mesh", "urdf"):
         for path in {spec.path, spec.collision_path} - {None}:
             if not Path(path).is_file():
@@ -126,8 +135,6 @@ def load_object(
             collision_kwargs, visual_kwargs = _shape_kwargs(spec)
             collision = client.createCollisionShape(**collision_kwargs)
             visual = client.createVisualShape(**visual_kwargs, rgbaColor=list(spec.rgba))
-            if spec.mass is None and spec.shape == "mesh":
-                raise ObjectLoadError(f"object '{spec.name}': a mesh object needs a mass")
             body = client.createMultiBody(
                 baseMass=spec.resolved_mass(),
                 baseCollisionShapeIndex=collision,
@@ -170,30 +177,6 @@ PRIMITIVES: tuple[ObjectSpec, ...] = (
     _cylinder("puck", 0.035, 0.025, 0.6, (0.15, 0.15, 0.2, 1.0)),
 )
 """Primitives made in code, 2-12 cm, 10-130 g: enough to exercise the simulator."""
-
-BUILTIN_SETS: dict[str, tuple[ObjectSpec, ...]] = {"primitives": PRIMITIVES}
-
-
-def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
-    """The objects of a built-in set, or one URDF object per ``*.urdf`` file in a folder.
-
-    Raises:
-        UnknownObjectSetError: If the name is not built in and is not a folder holding URDFs;
-            the message lists the valid names.
-    """
-    key = str(name_or_folder)
-    if key in BUILTIN_SETS:
-        return BUILTIN_SETS[key]
-    folder = Path(key)
-    if folder.is_dir():
-        urdfs = sorted(folder.glob("*.urdf"))
-        if not urdfs:
-            raise UnknownObjectSetError(f"object folder {folder} holds no .urdf files")
-        return tuple(ObjectSpec(path.stem, "urdf", path=str(path)) for path in urdfs)
-    valid = ", ".join(sorted(BUILTIN_SETS))
-    raise UnknownObjectSetError(
-        f"unknown object set '{key}': valid names are {valid}, or a folder of .urdf files"
-    )
 
 
 def find_object(specs: tuple[ObjectSpec, ...], name: str) -> ObjectSpec:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet
 
-from graspbench.sim.objects import ObjectSpec, load_object
+from graspbench.sim.objects import ObjectSpec, find_object, load_object
 from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
 
 SCENE_KINDS = ("isolated", "pile", "packed")
@@ -33,12 +33,16 @@ PILE_DROP_GAP_M = 0.02
 """Each pile object is dropped this far above the pile so far (m)."""
 PILE_STEPS_PER_OBJECT = 240
 """Settling budget after each dropped object (steps)."""
-PACKED_RANGE_M = 0.08
+PACKED_RANGE_M = 0.1
 """Packed objects stand upright, uniform in +-this around the centre (m)."""
-PACKED_TRIES_PER_OBJECT = 6
+PACKED_TRIES_PER_OBJECT = 12
 """Placement draws per requested object before a packed scene settles for fewer."""
 PACKED_LIFT_M = 0.002
 """Packed objects are placed this far above the table (m)."""
+SPAWN_HEIGHT_M = 1.0
+"""Objects are first created this high, clear of everything, to measure their bounding box."""
+PILE_WALL_CLEARANCE_M = 0.003
+"""Gap kept between a dropped pile object's bounding box and the box walls (m)."""
 
 
 @dataclass(frozen=True)
@@ -47,11 +51,14 @@ class PlacedObject:
 
     Attributes:
         name: Object name.
+        index: The object's index in its scene (order of addition, stable through an
+            episode; the segmentation observation labels it index + 1).
         position: Centre-of-mass position, world frame (m).
         orientation: Quaternion (x, y, z, w), world frame.
     """
 
     name: str
+    index: int
     position: tuple[float, float, float]
     orientation: tuple[float, float, float, float]
 
@@ -78,7 +85,7 @@ def _drop(world: World, spec: ObjectSpec, xy, orientation, floor_z: float) -> in
 def _place_above(world: World, spec: ObjectSpec, xy, orientation, bottom_z: float) -> int:
     """Load ``spec`` at ``xy`` with the bottom of its bounding box at ``bottom_z`` (m)."""
     p = world.p
-    body = load_object(p, spec, (xy[0], xy[1], 1.0), orientation)
+    body = load_object(p, spec, (xy[0], xy[1], SPAWN_HEIGHT_M), orientation)
     position, _ = p.getBasePositionAndOrientation(body)
     z = bottom_z + position[2] - p.getAABB(body)[0][2]
     p.resetBasePositionAndOrientation(body, (xy[0], xy[1], z), orientation)
@@ -117,10 +124,19 @@ def _pile_box(world: World) -> list[int]:
 
 def _pile(world: World, specs, rng, count: int) -> None:
     walls = _pile_box(world)
+    p = world.p
     for spec in _choose(specs, rng, count):
-        xy = rng.uniform(-PILE_DROP_RANGE_M, PILE_DROP_RANGE_M, size=2)
+        orientation = random_quaternion(rng)
         floor = world.highest_point() + PILE_DROP_GAP_M if world.objects else 0.0
-        _drop(world, spec, xy, random_quaternion(rng), floor_z=floor)
+        body = _place_above(world, spec, (0.0, 0.0), orientation, floor + DROP_MARGIN_M)
+        low, high = p.getAABB(body)
+        position, _ = p.getBasePositionAndOrientation(body)
+        # Keep the whole bounding box inside the walls, so nothing starts inside one.
+        half = max(max(high[i] - position[i], position[i] - low[i]) for i in (0, 1))
+        reach = min(PILE_DROP_RANGE_M, PILE_BOX_INNER_M / 2 - half - PILE_WALL_CLEARANCE_M)
+        x, y = rng.uniform(-max(reach, 0.0), max(reach, 0.0), size=2)
+        p.resetBasePositionAndOrientation(body, (x, y, position[2]), orientation)
+        world.add_object(body, spec.name)
         world.settle(PILE_STEPS_PER_OBJECT)
     for wall in walls:
         world.p.removeBody(wall)
@@ -145,10 +161,7 @@ def _packed(world: World, specs, rng, count: int) -> None:
 
 def _choose(specs, rng, count: int, name: str | None = None) -> list[ObjectSpec]:
     if name is not None:
-        matches = [s for s in specs if s.name == name]
-        if not matches:
-            raise KeyError(f"no object '{name}'; known: {', '.join(s.name for s in specs)}")
-        return matches * count
+        return [find_object(specs, name)] * count
     indices = rng.choice(len(specs), size=count, replace=count > len(specs))
     return [specs[int(i)] for i in indices]
 
@@ -198,6 +211,7 @@ def scene_contents(world: World) -> list[PlacedObject]:
     return [
         PlacedObject(
             name=obj.name,
+            index=obj.index,
             position=tuple(float(x) for x in poses[obj.body_id][0]),
             orientation=tuple(float(x) for x in poses[obj.body_id][1]),
         )

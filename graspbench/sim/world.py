@@ -28,6 +28,7 @@ TABLE_HALF_EXTENT_M = 0.5
 """Half side of the square table top (m); it covers the whole camera view."""
 TABLE_THICKNESS_M = 0.05
 TABLE_FRICTION = 0.6
+"""Lateral friction of the table top (varnished wood against plastic or cardboard)."""
 
 WORKSPACE_SIZE_M = 0.30
 """Side of the square workspace on the table (m). An object whose centre leaves it is removed."""
@@ -235,12 +236,12 @@ class World:
         removed and recorded (also in ``self.removed``).
 
         Args:
-            max_steps: Step budget; at least one check interval is always simulated.
+            max_steps: Step budget (steps); 0 only reports whether everything is at rest.
 
         Returns:
             The steps taken, whether everything came to rest, and what was removed.
         """
-        result = SettleResult(at_rest=False)
+        result = SettleResult(at_rest=max_steps <= 0 and self.objects_at_rest())
         while result.steps < max_steps:
             n = min(SETTLE_CHECK_EVERY_STEPS, max_steps - result.steps)
             self.step(n)

@@ -1,0 +1,224 @@
+"""Checking that objects can serve in the benchmark.
+
+Each object must load, come to rest in the workspace, fit the gripper, and let a sampling
+oracle find a successful grasp.
+
+The oracle samples antipodal candidates on the object's surface in its resting pose
+(horizontal squeeze directions, friction cone at ``ANTIPODAL_FRICTION``) and executes
+them one by one in simulation, each from the same freshly rebuilt scene.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import trimesh
+
+from graspbench.grasp import WorldGrasp
+from graspbench.sim.execution import EPSILON_M, execute_grasp
+from graspbench.sim.gripper import FINGER_FRICTION, MAX_OPENING_M, Gripper
+from graspbench.sim.meshes import (
+    antipodal_fraction,
+    first_hits,
+    load_mesh,
+    sample_surface,
+)
+from graspbench.sim.objects import ObjectSpec
+from graspbench.sim.objectsets import urdf_collision_mesh
+from graspbench.sim.scenes import build_scene
+from graspbench.sim.world import World
+
+ORACLE_CANDIDATES = 24
+"""Grasps the oracle executes at most per object."""
+ORACLE_SAMPLES = 600
+"""Surface points sampled to find antipodal candidates."""
+OPENING_MARGIN_M = 0.02
+"""The oracle opens up to this much wider than the contact pair (m), within the maximum."""
+MIN_CLEARANCE_M = 0.005
+"""Contact pairs need at least this much room (m) inside the maximum opening."""
+FINGER_PAD_GAP_M = 0.005
+"""How far outside its contact point each finger pad is checked for a free way down (m)."""
+FINGER_WIDTH_M = 0.02
+FINGER_THICKNESS_M = 0.01
+"""Finger pad footprint (m), as in the gripper URDF."""
+ORACLE_CONE_SLACK_RAD = math.radians(10.0)
+"""The oracle also tries pairs up to this far outside the friction cone."""
+MIN_FINGERTIP_Z_M = 0.003
+"""The oracle never aims the fingertips lower than this above the table (m)."""
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The outcome of checking one object.
+
+    Attributes:
+        name: Object name.
+        extents: Axis-aligned extents in the object frame (m).
+        mass: Mass (kg), as simulated.
+        convex_parts: Convex parts of the collision shape.
+        rests: It came to rest inside the workspace when dropped.
+        fits: Its smallest side fits the gripper opening.
+        grasp_found: The oracle lifted it.
+        attempts: Oracle grasps executed.
+        antipodal_fraction: See ``meshes.antipodal_fraction``.
+    """
+
+    name: str
+    extents: tuple[float, float, float]
+    mass: float
+    convex_parts: int
+    rests: bool
+    fits: bool
+    grasp_found: bool
+    attempts: int
+    antipodal_fraction: float
+
+    @property
+    def passed(self) -> bool:
+        """True if the object can serve in the benchmark."""
+        return self.rests and self.fits and self.grasp_found
+
+
+def spec_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
+    """The object's surface as a triangle mesh in its body frame (m)."""
+    if spec.shape == "box":
+        return trimesh.creation.box(spec.size)
+    if spec.shape == "cylinder":
+        radius, height = spec.size
+        return trimesh.creation.cylinder(radius, height, sections=32)
+    if spec.shape == "mesh":
+        return load_mesh(spec.path, spec.scale)
+    return urdf_collision_mesh(Path(spec.path), scale=spec.scale)
+
+
+def oracle_candidates(
+    mesh_world: trimesh.Trimesh, rng: np.random.Generator, count: int, friction: float
+) -> list[WorldGrasp]:
+    """Reachable horizontal antipodal grasps on a mesh in its world pose, in random order.
+
+    A candidate squeezes a surface point p and a point q where the ray from p along the
+    squeeze direction d leaves the object: where it first leaves (a pinch across a wall)
+    or where it last leaves within the opening (the jaws closing on the outer surfaces).
+    Both normals lie inside the friction cone of ``friction`` (plus ORACLE_CONE_SLACK_RAD,
+    since execution decides), and both finger pads must reach the contact height from
+    above without passing through the object.
+    """
+    cos_cone = math.cos(math.atan(friction) + ORACLE_CONE_SLACK_RAD)
+    points, normals = sample_surface(mesh_world, ORACLE_SAMPLES, rng)
+    squeeze = -normals.copy()
+    squeeze[:, 2] = 0.0
+    length = np.linalg.norm(squeeze, axis=1)
+    keep = length > 1e-6
+    squeeze[keep] /= length[keep, None]
+    keep &= np.einsum("rk,rk->r", squeeze, -normals) >= cos_cone
+    points, squeeze = points[keep], squeeze[keep]
+    reach = MAX_OPENING_M - MIN_CLEARANCE_M
+    first = first_hits(mesh_world, points + squeeze * 1e-6, squeeze)
+    last = first_hits(mesh_world, points + squeeze * 1e-6, squeeze, last_within=reach)
+    points, squeeze = np.concatenate([points, points]), np.concatenate([squeeze, squeeze])
+    distance, face = np.concatenate([first[0], last[0]]), np.concatenate([first[1], last[1]])
+    exit_normals = mesh_world.face_normals[np.maximum(face, 0)]
+    alignment = np.einsum("rk,rk->r", exit_normals, squeeze)
+    ok = (face >= 0) & (distance <= reach) & (alignment >= cos_cone)
+    points, squeeze, distance = points[ok], squeeze[ok], distance[ok]
+    centres = points + squeeze * distance[:, None] / 2
+    fingertip_z = np.maximum(centres[:, 2], MIN_FINGERTIP_Z_M)
+    # Each finger's pad, just outside its contact, must see nothing above fingertip height.
+    pads = np.concatenate(
+        [
+            points - squeeze * FINGER_PAD_GAP_M,
+            points + squeeze * (distance[:, None] + FINGER_PAD_GAP_M),
+        ]
+    )
+    above = mesh_world.bounds[1][2] + FINGER_PAD_GAP_M
+    origins = np.column_stack([pads[:, :2], np.full(len(pads), above)])
+    down = np.tile([0.0, 0.0, -1.0], (len(pads), 1))
+    drop, _ = first_hits(mesh_world, origins, down)
+    clear = (above - drop).reshape(2, -1) <= fingertip_z + FINGER_PAD_GAP_M
+    reachable = np.flatnonzero(clear.all(axis=0))
+    grasps = []
+    for i in rng.permutation(reachable)[:count]:
+        d = squeeze[i]
+        grasps.append(
+            WorldGrasp(
+                position=np.array([centres[i, 0], centres[i, 1], fingertip_z[i] + EPSILON_M]),
+                yaw=math.atan2(d[1], d[0]),
+                opening=min(distance[i] + OPENING_MARGIN_M, MAX_OPENING_M),
+            )
+        )
+    return grasps
+
+
+def _mesh_in_pose(mesh: trimesh.Trimesh, position, orientation) -> trimesh.Trimesh:
+    rotation = np.asarray(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+    transform = np.eye(4)
+    transform[:3, :3], transform[:3, 3] = rotation, position
+    return mesh.copy().apply_transform(transform)
+
+
+def check_object(spec: ObjectSpec, seed: int = 0) -> CheckResult:
+    """Drop one object, then try the oracle's grasps until one lifts it.
+
+    Args:
+        spec: The object (already validated by ``objectsets.object_set``).
+        seed: Seeds the drop pose and the candidate sampling.
+    """
+    mesh = spec_mesh(spec)
+    extents = tuple(float(e) for e in (spec.extents or mesh.extents))
+    fraction = spec.antipodal_fraction
+    if fraction is None:
+        fraction = antipodal_fraction(mesh, np.random.default_rng(seed))
+    fits = min(extents) <= MAX_OPENING_M
+    world = World()
+    try:
+        rests, mass, pose, _ = _drop(world, spec, seed)
+        found, attempts = False, 0
+        if rests and fits:
+            world_mesh = _mesh_in_pose(mesh, *pose)
+            candidates = oracle_candidates(
+                world_mesh,
+                np.random.default_rng(seed),
+                ORACLE_CANDIDATES,
+                friction=spec.friction * FINGER_FRICTION,
+            )
+            for grasp in candidates:
+                attempts += 1
+                gripper = _drop(world, spec, seed)[3]
+                body = next(iter(world.objects))
+                if execute_grasp(world, gripper, grasp, target_body=body).success:
+                    found = True
+                    break
+    finally:
+        world.close()
+    return CheckResult(
+        name=spec.name,
+        extents=extents,
+        mass=mass,
+        convex_parts=spec.convex_parts,
+        rests=rests,
+        fits=fits,
+        grasp_found=found,
+        attempts=attempts,
+        antipodal_fraction=fraction,
+    )
+
+
+def _drop(world: World, spec: ObjectSpec, seed: int):
+    """Rebuild the isolated scene of ``spec`` from ``seed``.
+
+    Returns:
+        Whether it came to rest, its mass (kg), its pose, and the world's gripper.
+    """
+    world.reset()
+    gripper = Gripper(world.p)
+    try:
+        placed = build_scene(world, (spec,), "isolated", 1, np.random.default_rng(seed))
+    except RuntimeError:
+        return False, float("nan"), None, gripper
+    body = next(iter(world.objects))
+    mass = float(world.p.getDynamicsInfo(body, -1)[0])
+    return True, mass, (placed[0].position, placed[0].orientation), gripper
