@@ -127,6 +127,14 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"graspbench: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # anything unforeseen still ends in one line, not a traceback
+        if args.debug:
+            raise
+        print(
+            f"graspbench: error: {type(exc).__name__}: {exc} (--debug shows the traceback)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

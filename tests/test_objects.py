@@ -1,6 +1,7 @@
 import hashlib
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -83,7 +84,7 @@ def test_every_training_object_loads_and_comes_to_rest():
         for index, spec in enumerate(object_set("train")):
             world.reset()
             build_scene(world, (spec,), "isolated", 1, np.random.default_rng(index))
-            assert world.objects, spec.name
+            assert len(world.objects) == 1 and world.objects_at_rest(), spec.name
     finally:
         world.close()
 
@@ -161,6 +162,12 @@ def test_user_manifest_sets_mass_friction_and_scale(tmp_path):
     assert spec.extents == pytest.approx((0.04, 0.03, 0.02))
 
 
+URDF = (
+    "<robot name='u'><link name='u'><inertial><mass value='0.1'/><inertia ixx='1e-4' "
+    "iyy='1e-4' izz='1e-4' ixy='0' ixz='0' iyz='0'/></inertial><collision><geometry>"
+    "{geometry}</geometry></collision></link></robot>"
+)
+
 BAD_FILES = [
     ("empty.obj", "", "empty file"),
     ("garbage.obj", "\x00\x01 not a mesh \xff" * 20, "no faces|not a readable mesh"),
@@ -174,10 +181,23 @@ BAD_FILES = [
         "</geometry></visual></link></robot>",
         "missing mesh 'gone.obj'",
     ),
+    ("flat.obj", "v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nf 1 2 3\n", "flat"),
+    ("garbage.stl", "\x00\x01 definitely not an STL " * 10, "not a readable mesh"),
+    ("short_box.urdf", URDF.format(geometry="<box size='0.05 0.05'/>"), "needs 3 positive"),
+    (
+        "no_mass.urdf",
+        URDF.format(geometry="<box size='0.05 0.05 0.05'/>").replace("value='0.1'", "value='abc'"),
+        "mass must be a number above 0",
+    ),
+    (
+        "weightless.urdf",
+        URDF.format(geometry="<box size='0.05 0.05 0.05'/>").replace("value='0.1'", "value='0'"),
+        "mass must be a number above 0",
+    ),
 ]
 
 
-@pytest.mark.parametrize("file_name,content,message", [b for b in BAD_FILES if b[2]])
+@pytest.mark.parametrize("file_name,content,message", BAD_FILES)
 def test_bad_object_files_are_named_errors(tmp_path, file_name, content, message):
     folder = tmp_path / "bad"
     folder.mkdir()
@@ -284,3 +304,134 @@ def test_urdf_with_primitive_geometry_is_checked(tmp_path):
     (spec,) = object_set(tmp_path)
     assert spec.extents == pytest.approx((0.06, 0.04, 0.03))
     assert check_object(spec).passed
+
+
+def test_a_thin_bar_stored_diagonally_still_fits_the_gripper(tmp_path):
+    import trimesh
+
+    from graspbench.sim.meshes import write_obj
+
+    bar = trimesh.creation.box((0.22, 0.015, 0.015))
+    bar.apply_transform(trimesh.transformations.rotation_matrix(0.955, (1, -1, 0)))
+    bar.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 4, (0, 0, 1)))
+    assert min(bar.extents) > 0.085  # every side of its bounding box is too wide
+    write_obj(tmp_path / "bar.obj", [(bar.vertices, bar.faces)])
+    (spec,) = object_set(tmp_path)
+    assert spec.narrowest() == pytest.approx(0.015, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "row,message",
+    [
+        ("b,block.obj,0.1,0.6,0,", "'scale' must be above 0"),
+        ("b,block.obj,0,0.6,1,", "'mass_kg' must be above 0"),
+        ("b,block.obj,0.1,-0.2,1,", "'friction' must be at least 0"),
+        ("b,block.obj,0.1,0.6,1,red green blue one", "'rgba' needs four numbers"),
+        ("b,block.obj,heavy,0.6,1,", "'mass_kg' is not a number: 'heavy'"),
+        ("b,gone.obj,0.1,0.6,1,", "gone.obj: file not found"),
+    ],
+)
+def test_bad_manifest_rows_are_named_errors(tmp_path, row, message):
+    (tmp_path / "block.obj").write_text(BOX_OBJ)
+    (tmp_path / "manifest.csv").write_text(f"name,visual,mass_kg,friction,scale,rgba\n{row}\n")
+    with pytest.raises(ObjectLoadError, match=message) as error:
+        object_set(tmp_path)
+    assert "manifest.csv line 2" in str(error.value) or "gone.obj" in str(error.value)
+
+
+def test_a_folder_named_like_a_mesh_is_an_error(tmp_path):
+    (tmp_path / "block.obj").mkdir()
+    (tmp_path / "manifest.csv").write_text("name,visual\nb,block.obj\n")
+    with pytest.raises(ObjectLoadError, match="is a folder, not a mesh file"):
+        object_set(tmp_path)
+
+
+def test_an_object_too_large_fails_before_any_decomposition(tmp_path):
+    (tmp_path / "huge.obj").write_text(scaled_box(250.0))
+    with pytest.raises(ObjectLoadError, match="workspace"):
+        object_set(tmp_path)
+    assert not (tmp_path / "cache").exists()
+
+
+def test_package_urls_in_urdfs_exclude_their_meshes(tmp_path):
+    (tmp_path / "block.obj").write_text(BOX_OBJ)
+    (tmp_path / "block.urdf").write_text(
+        URDF.format(geometry="<mesh filename='package://block.obj'/>")
+    )
+    (spec,) = object_set(tmp_path)
+    assert spec.shape == "urdf" and spec.mass == pytest.approx(0.1)
+
+
+def test_binary_stl_collision_meshes_are_counted_as_one_part(tmp_path):
+    import trimesh
+
+    trimesh.creation.box((0.04, 0.03, 0.02)).export(tmp_path / "block.stl")
+    (tmp_path / "block.obj").write_text(BOX_OBJ)
+    (tmp_path / "manifest.csv").write_text("name,visual,collision\nb,block.obj,block.stl\n")
+    (spec,) = object_set(tmp_path)
+    assert spec.convex_parts == 1
+
+
+def test_decomposition_works_from_a_script_without_a_main_guard(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "block.obj").write_text(scaled_box(1.5))
+    script = tmp_path / "top_level.py"
+    script.write_text(
+        "import gymnasium as gym, graspbench\n"
+        f"env = gym.make(graspbench.ENV_ID, objects={str(tmp_path / 'meshes')!r}, image_size=32)\n"
+        "env.reset(seed=0)\nprint('ok', len(env.unwrapped.specs))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "GRASPBENCH_CACHE": str(tmp_path / "cache")},
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok 1"
+
+
+def test_concurrent_first_uses_share_one_cached_decomposition(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "block.obj").write_text(scaled_box(1.2))
+    code = (
+        "import sys; from graspbench.sim.objectsets import object_set; "
+        "print(object_set(sys.argv[1])[0].collision_path)"
+    )
+    env = {**__import__("os").environ, "GRASPBENCH_CACHE": str(tmp_path / "cache")}
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path / "meshes")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(2)
+    ]
+    outputs = [run.communicate(timeout=300) for run in runs]
+    assert all(run.returncode == 0 for run in runs), outputs
+    paths = {out.strip() for out, _ in outputs}
+    assert len(paths) == 1
+    assert list((tmp_path / "cache" / "decompositions").iterdir()) == [Path(paths.pop())]
+
+
+def test_stored_antipodal_fractions_match_a_recomputation():
+    from graspbench.sim.meshes import load_mesh
+
+    for set_name in ("household", "adversarial"):
+        spec = object_set(set_name)[3]
+        again = antipodal_fraction(load_mesh(spec.path), np.random.default_rng(0))
+        assert again == pytest.approx(spec.antipodal_fraction, abs=0.001)
+
+
+def test_oracle_without_candidates_reports_no_grasp():
+    import trimesh
+
+    from graspbench.sim.objectcheck import oracle_candidates
+
+    # A sphere's horizontal squeezes all exceed a zero-width cone once friction is zero
+    # and the opening is far smaller than the ball: no candidate, and no crash.
+    ball = trimesh.creation.icosphere(radius=0.2)
+    assert oracle_candidates(ball, np.random.default_rng(0), 8, friction=0.0) == []

@@ -22,10 +22,10 @@ import trimesh
 from graspbench.sim.meshes import (
     antipodal_fraction,
     count_obj_parts,
-    decompose,
+    decompose_to,
     load_mesh,
+    min_width,
     obj_text,
-    write_obj,
 )
 from graspbench.sim.objects import ObjectLoadError, ObjectSpec
 from graspbench.sim.objectsets import (
@@ -47,6 +47,11 @@ TRAIN_VARIANTS = {"household": (1, 2, 3), "adversarial": (1, 2)}
 RANDOM_URDF_TEST_SUFFIX = "0"
 RANDOM_URDF_SCALE = 0.015
 """The scale every random_urdfs URDF applies to its mesh."""
+RANDOM_URDF_FRICTION = 0.6
+"""Friction given to the random_urdfs blocks (their URDFs say 1.0, rubber-like)."""
+RANDOM_URDF_RGBA = (0.55, 0.45, 0.35, 1.0)
+CHECK_PROGRESS_EVERY = 50
+"""Objects between progress lines while the training pool is checked."""
 RANDOM_URDF_DENSITY = 400.0
 """Density given to the random_urdfs blocks (kg/m^3): their URDFs all say 0.1 kg."""
 GENERATOR = "graspbench.sim.recipes"
@@ -98,7 +103,7 @@ def build_recipe_object(
     visual, collision, urdf = (folder / f"{name}{s}" for s in (".obj", "_collision.obj", ".urdf"))
     changed = visual_obj_text(mesh, visual)
     if changed or not collision.is_file():
-        write_obj(collision, decompose(load_mesh(visual), source=visual))
+        decompose_to(load_mesh(visual), collision, source=visual)
     # An unchanged visual mesh keeps its decomposition: decomposing takes up to minutes.
     n_parts = count_obj_parts(collision)
     mass = mass_from_volume(mesh.volume, recipe.density)
@@ -125,6 +130,7 @@ def build_recipe_object(
         collision_path=str(collision),
         rgba=recipe.rgba,
         extents=tuple(float(e) for e in mesh.extents),
+        min_width=min_width(mesh),
         convex_parts=n_parts,
         antipodal_fraction=antipodal_fraction(mesh, np.random.default_rng(0)),
         source=f"{GENERATOR}:{recipe.make.__name__} seed=({SET_SEEDS[family]},{index},{variant})",
@@ -141,7 +147,10 @@ def random_urdf_specs() -> list[ObjectSpec]:
             continue
         try:
             described = _urdf_spec(
-                f"random_urdf_{folder.name}", folder / f"{folder.name}.urdf", 1.0, 0.6
+                f"random_urdf_{folder.name}",
+                folder / f"{folder.name}.urdf",
+                1.0,
+                RANDOM_URDF_FRICTION,
             )
             mesh = load_mesh(folder / f"{folder.name}.obj", RANDOM_URDF_SCALE)
         except ObjectLoadError as exc:
@@ -152,12 +161,13 @@ def random_urdf_specs() -> list[ObjectSpec]:
                 name=described.name,
                 shape="mesh",
                 mass=mass_from_volume(mesh.convex_hull.volume, RANDOM_URDF_DENSITY),
-                friction=0.6,
+                friction=RANDOM_URDF_FRICTION,
                 path=str(folder / f"{folder.name}.obj"),
                 collision_path=str(folder / f"{folder.name}.obj"),
                 scale=RANDOM_URDF_SCALE,
-                rgba=(0.55, 0.45, 0.35, 1.0),
+                rgba=RANDOM_URDF_RGBA,
                 extents=tuple(float(e) for e in mesh.extents),
+                min_width=min_width(mesh),
                 convex_parts=described.convex_parts,
                 antipodal_fraction=antipodal_fraction(mesh, np.random.default_rng(0)),
                 source=f"pybullet_data:random_urdfs/{folder.name}",
@@ -217,6 +227,6 @@ def _checked(specs: list[ObjectSpec], folder: Path) -> list[ObjectSpec]:
                 file.unlink()
             for file in folder.glob(f"{spec.name}_collision.obj"):
                 file.unlink()
-        if done % 50 == 0:
+        if done % CHECK_PROGRESS_EVERY == 0:
             _progress(done, len(specs), f"checked {spec.name}")
     return kept

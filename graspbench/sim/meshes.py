@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import math
-import multiprocessing
 import os
+import subprocess
 import sys
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,12 @@ DECOMPOSITION_THRESHOLD = 0.04
 """CoACD concavity threshold: lower splits into more, tighter convex parts."""
 DECOMPOSITION_MAX_PARTS = 16
 """Upper bound on convex parts per object, so contact handling stays fast."""
+PARALLEL_TOLERANCE = 1e-12
+"""Rays this close to parallel with a triangle's plane miss it."""
+MIN_HIT_DISTANCE_M = 1e-7
+"""Hits closer than this to a ray's origin (m) are its own starting surface."""
+RAY_OFFSET_M = 1e-6
+"""Rays start this far along their direction (m), off the surface they start on."""
 CACHE_ENV = "GRASPBENCH_CACHE"
 """Environment variable overriding the cache folder (default ~/.cache/graspbench)."""
 
@@ -46,6 +51,8 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
             or non-finite vertices.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ObjectLoadError(f"{path}: is a folder, not a mesh file")
     if not path.is_file():
         raise ObjectLoadError(f"{path}: file not found")
     if path.stat().st_size == 0:
@@ -55,6 +62,7 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
             # Parsed here: only geometry matters, and trimesh's OBJ textures need Pillow.
             loaded = trimesh.Trimesh(*read_obj(path), process=False)
         else:
+            _check_stl(path)
             loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for garbage input
         raise ObjectLoadError(
@@ -67,6 +75,22 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
     if scale != 1.0:
         loaded.apply_scale(scale)
     return loaded
+
+
+STL_HEADER_BYTES = 80
+STL_TRIANGLE_BYTES = 50
+
+
+def _check_stl(path: Path) -> None:
+    """Reject STL files that are neither ASCII (``solid``) nor a well-sized binary STL."""
+    data = path.read_bytes()
+    if data.lstrip()[:5].lower() == b"solid" and b"facet" in data:
+        return
+    if len(data) >= STL_HEADER_BYTES + 4:
+        count = int.from_bytes(data[STL_HEADER_BYTES : STL_HEADER_BYTES + 4], "little")
+        if len(data) == STL_HEADER_BYTES + 4 + count * STL_TRIANGLE_BYTES:
+            return
+    raise ValueError("neither an ASCII STL nor a binary STL of consistent size")
 
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -122,48 +146,60 @@ def obj_text(parts: list[tuple[np.ndarray, np.ndarray]]) -> str:
 
 
 def count_obj_parts(path: str | Path) -> int:
-    """Number of ``o`` groups in an OBJ file (1 when it has none)."""
-    with open(path) as handle:
+    """Number of ``o`` groups in an OBJ file (1 when it has none, or for other formats)."""
+    if Path(path).suffix.lower() != ".obj":
+        return 1
+    with open(path, encoding="utf-8", errors="replace") as handle:
         return max(1, sum(1 for line in handle if line.startswith("o ")))
 
 
-def _run_coacd(vertices: np.ndarray, faces: np.ndarray, seed: int) -> list:
-    import coacd
-
-    coacd.set_log_level("error")
-    result = coacd.run_coacd(
-        coacd.Mesh(vertices, faces),
-        threshold=DECOMPOSITION_THRESHOLD,
-        max_convex_hull=DECOMPOSITION_MAX_PARTS,
-        seed=seed,
-    )
-    return [(np.asarray(v), np.asarray(f)) for v, f in result]
-
-
-def decompose(
-    mesh: trimesh.Trimesh, seed: int = 0, source: str | Path = "mesh"
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Approximate convex decomposition with CoACD (seconds to a minute per mesh).
+def decompose_to(
+    mesh: trimesh.Trimesh, target: str | Path, seed: int = 0, source: str | Path = "mesh"
+) -> int:
+    """Approximate convex decomposition with CoACD, written to ``target`` as one OBJ.
 
     PyBullet collides a one-part mesh as its convex hull (a bowl becomes a lid), so concave
     dynamic bodies need one convex part per ``o`` group of their collision OBJ. CoACD runs
-    in a child process: on some degenerate meshes it aborts, which must not take the
-    caller down.
+    in a child process (it aborts on some degenerate meshes) and takes seconds to a minute.
+    ``target`` is replaced atomically, so concurrent callers never see a partial file.
+
+    Returns:
+        The number of convex parts.
 
     Raises:
-        ObjectLoadError: If CoACD fails on the mesh (named by ``source``).
+        ObjectLoadError: If CoACD fails or finds no parts (named by ``source``).
     """
+    from graspbench.sim.decompose_worker import NO_PARTS_EXIT
+
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
     merged = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-        try:
-            return pool.submit(
-                _run_coacd, np.asarray(merged.vertices), np.asarray(merged.faces), seed
-            ).result()
-        except BrokenProcessPool:
-            raise ObjectLoadError(f"{source}: convex decomposition (CoACD) crashed") from None
-        except Exception as exc:
-            raise ObjectLoadError(f"{source}: convex decomposition failed ({exc})") from None
+    handle, scratch = tempfile.mkstemp(suffix=".obj", dir=target.parent)
+    os.close(handle)
+    try:
+        Path(scratch).with_suffix(".in.obj").write_text(obj_text([(merged.vertices, merged.faces)]))
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "graspbench.sim.decompose_worker",
+                str(Path(scratch).with_suffix(".in.obj")),
+                scratch,
+                str(seed),
+            ],
+            capture_output=True,
+            text=True,
+        )
+        if done.returncode == NO_PARTS_EXIT:
+            raise ObjectLoadError(f"{source}: convex decomposition found no parts")
+        if done.returncode != 0:
+            why = (done.stderr.strip().splitlines() or ["it crashed"])[-1]
+            raise ObjectLoadError(f"{source}: convex decomposition (CoACD) failed: {why}")
+        os.replace(scratch, target)
+    finally:
+        for leftover in (Path(scratch), Path(scratch).with_suffix(".in.obj")):
+            leftover.unlink(missing_ok=True)
+    return count_obj_parts(target)
 
 
 def cache_dir() -> Path:
@@ -174,19 +210,44 @@ def cache_dir() -> Path:
 def cached_decomposition(path: str | Path) -> Path:
     """The collision OBJ of a mesh file, decomposed once and cached by the file's hash.
 
-    The decomposition keeps the file's own units (CoACD's thresholds are relative to the
-    mesh size), so the object's scale applies to it as to the visual mesh.
+    The key also covers CoACD's version and parameters. The decomposition keeps the file's
+    own units (CoACD's thresholds are relative to the mesh size), so the object's scale
+    applies to it as to the visual mesh.
     """
-    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:24]
-    target = cache_dir() / "decompositions" / f"{key}.obj"
+    from importlib.metadata import version
+
+    settings = f"coacd {version('coacd')} {DECOMPOSITION_THRESHOLD} {DECOMPOSITION_MAX_PARTS}"
+    digest = hashlib.sha256(Path(path).read_bytes() + settings.encode())
+    target = cache_dir() / "decompositions" / f"{digest.hexdigest()[:24]}.obj"
     if not target.is_file():
         print(f"graspbench: decomposing {path} into convex parts (cached once)", file=sys.stderr)
-        parts = decompose(load_mesh(path), source=path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        partial = target.with_suffix(".tmp")
-        write_obj(partial, parts)
-        partial.replace(target)
+        decompose_to(load_mesh(path), target, source=path)
     return target
+
+
+WIDTH_DIRECTIONS = 512
+"""Directions tried when measuring an object's narrowest width."""
+
+
+def min_width(mesh: trimesh.Trimesh) -> float:
+    """The object's narrowest width over all directions (m).
+
+    That is the smallest opening that could close on it in some orientation.
+
+    Measured over a Fibonacci sphere of WIDTH_DIRECTIONS directions plus the bounding
+    boxes' axes, on the convex hull's vertices.
+    """
+    points = mesh.convex_hull.vertices if len(mesh.vertices) > 3 else mesh.vertices
+    i = np.arange(WIDTH_DIRECTIONS) + 0.5
+    polar = np.arccos(1 - 2 * i / WIDTH_DIRECTIONS)
+    azimuth = math.pi * (1 + 5**0.5) * i
+    directions = np.column_stack(
+        [np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)]
+    )
+    obb_axes = mesh.bounding_box_oriented.primitive.transform[:3, :3].T
+    directions = np.vstack([directions, np.eye(3), obb_axes])
+    projections = points @ directions.T
+    return float((projections.max(axis=0) - projections.min(axis=0)).min())
 
 
 def sample_surface(
@@ -212,10 +273,16 @@ def first_hits(
     chunk: int = 256,
     last_within: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Distance to and face of each ray's first triangle hit (inf and -1 for a miss).
+    """Distance (m) to and face of each ray's first triangle hit (inf and -1 for a miss).
 
-    With ``last_within``, the farthest hit no farther than that distance instead. Moller-
-    Trumbore intersection, vectorised over rays x triangles in chunks.
+    Args:
+        mesh: Triangle mesh (m).
+        origins: Ray origins (R, 3), m.
+        directions: Unit ray directions (R, 3).
+        chunk: Rays intersected at a time (memory bound).
+        last_within: Instead of the first hit, the farthest one no farther than this (m).
+
+    Moller-Trumbore intersection, vectorised over rays x triangles.
     """
     tri = mesh.triangles
     v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
@@ -233,7 +300,8 @@ def first_hits(
             q = np.cross(s, e1)
             v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) * inv
             t = np.einsum("rfk,fk->rf", q, e2) * inv
-            hit = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-7)
+            hit = (np.abs(det) > PARALLEL_TOLERANCE) & (u >= 0) & (v >= 0) & (u + v <= 1)
+        hit &= t > MIN_HIT_DISTANCE_M
         if last_within is not None:
             hit &= t <= last_within
             t = np.where(hit, t, -np.inf)
@@ -251,7 +319,10 @@ def first_hits(
 def cone_directions(
     axis: np.ndarray, half_angle: float, count: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``count`` unit directions in the cone about each ``axis`` row, the first the axis."""
+    """``count`` unit directions in the cone of ``half_angle`` (rad) about each ``axis`` row.
+
+    Returns an (N, count, 3) array whose first direction per row is the axis itself.
+    """
     axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
     helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     b1 = np.cross(axis, helper)
@@ -280,15 +351,16 @@ def antipodal_fraction(
 
     A point p (outward normal n) has a partner if some direction d inside its friction
     cone about -n reaches, as the ray first leaves the object, a point q within
-    ``max_width`` whose outward normal lies inside the friction cone about d: the pair can
-    be squeezed without slipping (Coulomb friction ``friction``).
+    ``max_width`` (m) whose outward normal lies inside the friction cone about d: the pair
+    can be squeezed without slipping (Coulomb friction ``friction``). Pinches across thin
+    walls count, and so do squeezes in any direction, not only horizontal ones.
     """
     half_angle = math.atan(friction)
     points, normals = sample_surface(mesh, n_points, rng)
     directions = cone_directions(-normals, half_angle, n_directions, rng)
     origins = np.repeat(points, n_directions, axis=0)
     flat = directions.reshape(-1, 3)
-    distance, face = first_hits(mesh, origins + flat * 1e-6, flat)
+    distance, face = first_hits(mesh, origins + flat * RAY_OFFSET_M, flat)
     ok = (face >= 0) & (distance <= max_width)
     exit_normals = mesh.face_normals[np.maximum(face, 0)]
     ok &= np.einsum("rk,rk->r", exit_normals, flat) >= math.cos(half_angle)

@@ -22,14 +22,16 @@ from graspbench.grasp import WorldGrasp
 from graspbench.sim.execution import EPSILON_M, execute_grasp
 from graspbench.sim.gripper import FINGER_FRICTION, MAX_OPENING_M, Gripper
 from graspbench.sim.meshes import (
+    RAY_OFFSET_M,
     antipodal_fraction,
     first_hits,
     load_mesh,
+    min_width,
     sample_surface,
 )
 from graspbench.sim.objects import ObjectSpec
 from graspbench.sim.objectsets import urdf_collision_mesh
-from graspbench.sim.scenes import build_scene
+from graspbench.sim.scenes import SceneBuildError, build_scene
 from graspbench.sim.world import World
 
 ORACLE_CANDIDATES = 24
@@ -40,11 +42,16 @@ OPENING_MARGIN_M = 0.02
 """The oracle opens up to this much wider than the contact pair (m), within the maximum."""
 MIN_CLEARANCE_M = 0.005
 """Contact pairs need at least this much room (m) inside the maximum opening."""
-FINGER_PAD_GAP_M = 0.005
-"""How far outside its contact point each finger pad is checked for a free way down (m)."""
 FINGER_WIDTH_M = 0.02
 FINGER_THICKNESS_M = 0.01
 """Finger pad footprint (m), as in the gripper URDF."""
+PAD_SAMPLE_INSET_M = 0.001
+"""Pad footprints are probed this far inside their edges (m)."""
+PAD_CLEARANCE_TOLERANCE_M = 0.002
+"""Surface this little above the fingertips (m) still lets a finger down (it slides off)."""
+VERTICAL_NORMAL_TOLERANCE = 1e-6
+"""Normals with less horizontal component than this offer no horizontal squeeze."""
+
 ORACLE_CONE_SLACK_RAD = math.radians(10.0)
 """The oracle also tries pairs up to this far outside the friction cone."""
 MIN_FINGERTIP_Z_M = 0.003
@@ -61,7 +68,7 @@ class CheckResult:
         mass: Mass (kg), as simulated.
         convex_parts: Convex parts of the collision shape.
         rests: It came to rest inside the workspace when dropped.
-        fits: Its smallest side fits the gripper opening.
+        fits: In some direction it is no wider than the gripper opening.
         grasp_found: The oracle lifted it.
         attempts: Oracle grasps executed.
         antipodal_fraction: See ``meshes.antipodal_fraction``.
@@ -112,34 +119,43 @@ def oracle_candidates(
     squeeze = -normals.copy()
     squeeze[:, 2] = 0.0
     length = np.linalg.norm(squeeze, axis=1)
-    keep = length > 1e-6
+    keep = length > VERTICAL_NORMAL_TOLERANCE
     squeeze[keep] /= length[keep, None]
     keep &= np.einsum("rk,rk->r", squeeze, -normals) >= cos_cone
     points, squeeze = points[keep], squeeze[keep]
     reach = MAX_OPENING_M - MIN_CLEARANCE_M
-    first = first_hits(mesh_world, points + squeeze * 1e-6, squeeze)
-    last = first_hits(mesh_world, points + squeeze * 1e-6, squeeze, last_within=reach)
+    first = first_hits(mesh_world, points + squeeze * RAY_OFFSET_M, squeeze)
+    last = first_hits(mesh_world, points + squeeze * RAY_OFFSET_M, squeeze, last_within=reach)
     points, squeeze = np.concatenate([points, points]), np.concatenate([squeeze, squeeze])
     distance, face = np.concatenate([first[0], last[0]]), np.concatenate([first[1], last[1]])
     exit_normals = mesh_world.face_normals[np.maximum(face, 0)]
     alignment = np.einsum("rk,rk->r", exit_normals, squeeze)
     ok = (face >= 0) & (distance <= reach) & (alignment >= cos_cone)
     points, squeeze, distance = points[ok], squeeze[ok], distance[ok]
+    if len(points) == 0:
+        return []
     centres = points + squeeze * distance[:, None] / 2
     fingertip_z = np.maximum(centres[:, 2], MIN_FINGERTIP_Z_M)
-    # Each finger's pad, just outside its contact, must see nothing above fingertip height.
-    pads = np.concatenate(
-        [
-            points - squeeze * FINGER_PAD_GAP_M,
-            points + squeeze * (distance[:, None] + FINGER_PAD_GAP_M),
-        ]
-    )
-    above = mesh_world.bounds[1][2] + FINGER_PAD_GAP_M
+    opening = np.minimum(distance + OPENING_MARGIN_M, MAX_OPENING_M)
+    gap = (opening - distance) / 2  # from each contact out to its finger's inner face
+    # Every finger pad's footprint must see nothing above fingertip height on the way down.
+    across = np.column_stack([-squeeze[:, 1], squeeze[:, 0], np.zeros(len(squeeze))])
+    pads = [
+        contact + outward * (gap + depth)[:, None] + across * side
+        for outward, contact in (
+            (-squeeze, points),
+            (squeeze, points + squeeze * distance[:, None]),
+        )
+        for depth in (PAD_SAMPLE_INSET_M, FINGER_THICKNESS_M - PAD_SAMPLE_INSET_M)
+        for side in (-FINGER_WIDTH_M / 2, 0.0, FINGER_WIDTH_M / 2)
+    ]
+    pads = np.concatenate(pads)
+    above = mesh_world.bounds[1][2] + FINGER_THICKNESS_M
     origins = np.column_stack([pads[:, :2], np.full(len(pads), above)])
     down = np.tile([0.0, 0.0, -1.0], (len(pads), 1))
     drop, _ = first_hits(mesh_world, origins, down)
-    clear = (above - drop).reshape(2, -1) <= fingertip_z + FINGER_PAD_GAP_M
-    reachable = np.flatnonzero(clear.all(axis=0))
+    surface_z = (above - drop).reshape(-1, len(points))
+    reachable = np.flatnonzero((surface_z <= fingertip_z + PAD_CLEARANCE_TOLERANCE_M).all(axis=0))
     grasps = []
     for i in rng.permutation(reachable)[:count]:
         d = squeeze[i]
@@ -147,7 +163,7 @@ def oracle_candidates(
             WorldGrasp(
                 position=np.array([centres[i, 0], centres[i, 1], fingertip_z[i] + EPSILON_M]),
                 yaw=math.atan2(d[1], d[0]),
-                opening=min(distance[i] + OPENING_MARGIN_M, MAX_OPENING_M),
+                opening=float(opening[i]),
             )
         )
     return grasps
@@ -172,7 +188,7 @@ def check_object(spec: ObjectSpec, seed: int = 0) -> CheckResult:
     fraction = spec.antipodal_fraction
     if fraction is None:
         fraction = antipodal_fraction(mesh, np.random.default_rng(seed))
-    fits = min(extents) <= MAX_OPENING_M
+    fits = (spec.narrowest() or min_width(mesh)) <= MAX_OPENING_M
     world = World()
     try:
         rests, mass, pose, _ = _drop(world, spec, seed)
@@ -217,7 +233,7 @@ def _drop(world: World, spec: ObjectSpec, seed: int):
     gripper = Gripper(world.p)
     try:
         placed = build_scene(world, (spec,), "isolated", 1, np.random.default_rng(seed))
-    except RuntimeError:
+    except SceneBuildError:
         return False, float("nan"), None, gripper
     body = next(iter(world.objects))
     mass = float(world.p.getDynamicsInfo(body, -1)[0])

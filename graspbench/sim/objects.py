@@ -15,6 +15,7 @@ from pybullet_utils.bullet_client import BulletClient
 DEFAULT_DENSITY_KG_M3 = 500.0
 """Density for primitives without an explicit mass: light wood or packed cardboard."""
 DEFAULT_FRICTION = 0.6
+"""Lateral friction of objects that state none (plastic or cardboard on rubber pads)."""
 SPINNING_FRICTION = 0.001
 """Torsional friction of every object: small, so a one-contact-patch grasp can still pivot."""
 ROLLING_FRICTION = 0.001
@@ -44,6 +45,7 @@ class ObjectSpec:
         scale: Uniform scale applied to ``mesh`` and ``urdf`` files.
         rgba: Colour for primitives and meshes.
         extents: Axis-aligned extents of the object in its own frame (m), if known.
+        min_width: Its narrowest width over all directions (m), if known.
         convex_parts: Convex parts of its collision shape.
         antipodal_fraction: Share of its surface points with an antipodal partner at
             friction 0.5 within the gripper's opening (see ``meshes.antipodal_fraction``).
@@ -61,6 +63,7 @@ class ObjectSpec:
     scale: float = 1.0
     rgba: tuple[float, float, float, float] = (0.2, 0.45, 0.8, 1.0)
     extents: tuple[float, float, float] | None = None
+    min_width: float | None = None
     convex_parts: int = 1
     antipodal_fraction: float | None = None
     source: str = "graspbench"
@@ -75,6 +78,17 @@ class ObjectSpec:
             radius, height = self.size
             return math.pi * radius**2 * height
         raise ValueError(f"object '{self.name}': no analytic volume for shape '{self.shape}'")
+
+    def narrowest(self) -> float | None:
+        """Narrowest width (m) over all directions, if known: what the gripper must span."""
+        if self.min_width is not None:
+            return self.min_width
+        if self.shape == "box":
+            return min(self.size)
+        if self.shape == "cylinder":
+            radius, height = self.size
+            return min(2 * radius, height)
+        return min(self.extents) if self.extents else None
 
     def resolved_mass(self) -> float:
         """Mass (kg): the given one, or the volume times DEFAULT_DENSITY_KG_M3."""

@@ -13,18 +13,23 @@ import csv
 import math
 import os
 import xml.etree.ElementTree as ElementTree
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pybullet
 import pybullet_data
 import trimesh
+from pybullet_utils.bullet_client import BulletClient
 
+from graspbench.sim._quiet import c_output_silenced
 from graspbench.sim.gripper import MAX_OPENING_M
 from graspbench.sim.meshes import (
     MESH_SUFFIXES,
     cached_decomposition,
     count_obj_parts,
     load_mesh,
+    min_width,
 )
 from graspbench.sim.objects import (
     DEFAULT_DENSITY_KG_M3,
@@ -50,6 +55,7 @@ MANIFEST_COLUMNS = (
     "extent_x_m",
     "extent_y_m",
     "extent_z_m",
+    "min_width_m",
     "convex_parts",
     "antipodal_fraction",
     "rgba",
@@ -62,6 +68,10 @@ are required in a user manifest; empty cells take the defaults."""
 PYBULLET_DATA_PREFIX = "pybullet_data:"
 OBJECTS_ENV = "GRASPBENCH_OBJECTS"
 """Environment variable overriding the folder that holds the shipped sets."""
+MIN_THICKNESS_M = 0.0005
+"""Meshes thinner than this in some axis (m) are flat sheets, not objects."""
+DEFAULT_MESH_RGBA = (0.6, 0.6, 0.65, 1.0)
+"""Colour of user meshes without one in a manifest."""
 MIN_MASS_KG = 0.02
 MAX_MASS_KG = 0.5
 """Masses derived from volume are clipped into this plausible household range (kg)."""
@@ -85,11 +95,22 @@ def resolve_path(text: str, folder: Path) -> Path:
 
 
 def mass_from_volume(volume_m3: float, density: float = DEFAULT_DENSITY_KG_M3) -> float:
-    """Mass (kg) of a solid of ``volume_m3`` at ``density``, clipped to the household range."""
+    """Mass (kg) of ``volume_m3`` (m^3) at ``density`` (kg/m^3), clipped to MIN/MAX_MASS_KG."""
     return float(np.clip(volume_m3 * density, MIN_MASS_KG, MAX_MASS_KG))
 
 
-def _float(row: dict, key: str, default: float | None, where: str) -> float | None:
+def _float(
+    row: dict,
+    key: str,
+    default: float | None,
+    where: str,
+    minimum: float = -math.inf,
+    positive: bool = False,
+) -> float | None:
+    """A manifest cell as a finite number, or ``default`` when empty.
+
+    The number must be at least ``minimum``, and above 0 if ``positive``.
+    """
     text = (row.get(key) or "").strip()
     if not text:
         return default
@@ -99,7 +120,23 @@ def _float(row: dict, key: str, default: float | None, where: str) -> float | No
         raise ObjectLoadError(f"{where}: column '{key}' is not a number: '{text}'") from None
     if not math.isfinite(value):
         raise ObjectLoadError(f"{where}: column '{key}' is not finite: '{text}'")
+    if value < minimum or (positive and value <= 0):
+        bound = "above 0" if positive else f"at least {minimum:g}"
+        raise ObjectLoadError(f"{where}: column '{key}' must be {bound}, got {value:g}")
     return value
+
+
+def _rgba(row: dict, where: str) -> tuple[float, float, float, float] | None:
+    text = (row.get("rgba") or "").split()
+    if not text:
+        return None
+    try:
+        rgba = tuple(float(x) for x in text)
+    except ValueError:
+        rgba = ()
+    if len(rgba) != 4 or not all(0.0 <= c <= 1.0 for c in rgba):
+        raise ObjectLoadError(f"{where}: column 'rgba' needs four numbers in [0, 1]")
+    return rgba
 
 
 def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
@@ -124,9 +161,9 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
         name = (row.get("name") or "").strip()
         if not name:
             raise ObjectLoadError(f"{where}: empty object name")
-        scale = _float(row, "scale", 1.0, where)
-        friction = _float(row, "friction", None, where)
-        mass = _float(row, "mass_kg", None, where)
+        scale = _float(row, "scale", 1.0, where, positive=True)
+        friction = _float(row, "friction", None, where, minimum=0.0)
+        mass = _float(row, "mass_kg", None, where, positive=True)
         if (row.get("urdf") or "").strip():
             urdf = resolve_path(row["urdf"].strip(), folder)
             specs.append(_urdf_spec(name, urdf, scale, friction))
@@ -137,8 +174,9 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
         visual = resolve_path(row["visual"].strip(), folder)
         collision_text = (row.get("collision") or "").strip()
         collision = resolve_path(collision_text, folder) if collision_text else None
-        extents = tuple(_float(row, f"extent_{axis}_m", math.nan, where) for axis in "xyz")
-        rgba_text = (row.get("rgba") or "").split()
+        extents = tuple(
+            _float(row, f"extent_{axis}_m", math.nan, where, positive=True) for axis in "xyz"
+        )
         specs.append(
             _mesh_spec(
                 name,
@@ -148,8 +186,9 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
                 friction,
                 mass,
                 extents=None if any(math.isnan(e) for e in extents) else extents,
-                antipodal=_float(row, "antipodal_fraction", None, where),
-                rgba=tuple(float(x) for x in rgba_text) if len(rgba_text) == 4 else None,
+                narrowest=_float(row, "min_width_m", None, where, positive=True),
+                antipodal=_float(row, "antipodal_fraction", None, where, minimum=0.0),
+                rgba=_rgba(row, where),
                 source=(row.get("source") or "").strip() or "user",
                 licence=(row.get("licence") or "").strip() or "unknown",
             )
@@ -186,6 +225,7 @@ def write_manifest(path: Path, specs: tuple[ObjectSpec, ...]) -> None:
                     f"{spec.friction:.3f}",
                     f"{spec.scale:g}",
                     *extents,
+                    f"{spec.min_width:.4f}" if spec.min_width is not None else "",
                     spec.convex_parts,
                     f"{spec.antipodal_fraction:.3f}" if spec.antipodal_fraction is not None else "",
                     " ".join(f"{c:.3f}" for c in spec.rgba),
@@ -193,6 +233,25 @@ def write_manifest(path: Path, specs: tuple[ObjectSpec, ...]) -> None:
                     spec.licence,
                 ]
             )
+
+
+def _solid_measures(mesh: trimesh.Trimesh, where: Path) -> tuple[float, float]:
+    """Volume (m^3, of the hull if the mesh is not closed) and narrowest width (m).
+
+    Raises:
+        ObjectLoadError: For a flat or degenerate mesh, which cannot be a dynamic body.
+    """
+    if min(mesh.extents) < MIN_THICKNESS_M:
+        raise ObjectLoadError(
+            f"{where}: the mesh is flat ({min(mesh.extents):.2g} m thick); a graspable "
+            "object needs a volume"
+        )
+    try:
+        volume = abs(mesh.volume) if mesh.is_watertight else mesh.convex_hull.volume
+        narrowest = min_width(mesh)
+    except Exception as exc:  # scipy's Qhull raises its own error types on degenerate input
+        raise ObjectLoadError(f"{where}: degenerate mesh ({type(exc).__name__})") from None
+    return volume, narrowest
 
 
 def _mesh_spec(
@@ -203,36 +262,39 @@ def _mesh_spec(
     friction: float,
     mass: float | None,
     extents=None,
-    antipodal=None,
+    narrowest: float | None = None,
+    antipodal: float | None = None,
     rgba=None,
     source: str = "user",
     licence: str = "unknown",
 ) -> ObjectSpec:
+    """Validate a mesh object, then find or make its convex decomposition."""
     if visual.suffix.lower() not in MESH_SUFFIXES:
         raise ObjectLoadError(f"{visual}: unsupported mesh type (use .obj or .stl)")
     mesh = load_mesh(visual, scale)
-    if collision is None:
-        collision = cached_decomposition(visual)
-    else:
-        load_mesh(collision, scale)
-    if mass is None:
-        volume = mesh.volume if mesh.is_watertight else mesh.convex_hull.volume
-        mass = mass_from_volume(abs(volume))
-    return ObjectSpec(
+    if narrowest is None or mass is None:
+        volume, narrowest = _solid_measures(mesh, visual)
+        mass = mass_from_volume(volume) if mass is None else mass
+    spec = ObjectSpec(
         name=name,
         shape="mesh",
         mass=mass,
         friction=friction,
         path=str(visual),
-        collision_path=str(collision),
         scale=scale,
-        rgba=rgba or (0.6, 0.6, 0.65, 1.0),
+        rgba=rgba or DEFAULT_MESH_RGBA,
         extents=tuple(float(e) for e in (extents or mesh.extents)),
-        convex_parts=count_obj_parts(collision),
+        min_width=narrowest,
         antipodal_fraction=antipodal,
         source=source,
         licence=licence,
     )
+    check_fits(spec)  # before decomposing: CoACD on a 10 m cube would take minutes for nothing
+    if collision is None:
+        collision = cached_decomposition(visual)
+    else:
+        load_mesh(collision, scale)
+    return replace(spec, collision_path=str(collision), convex_parts=count_obj_parts(collision))
 
 
 def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> ObjectSpec:
@@ -258,26 +320,59 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
             raise ObjectLoadError(f"{urdf}: lateral_friction is not a number") from None
     for geometry in root.iter("mesh"):
         file = geometry.get("filename", "")
-        if not (urdf.parent / file.removeprefix("package://")).is_file():
+        if not _urdf_mesh_path(urdf, file).is_file():
             raise ObjectLoadError(f"{urdf}: references a missing mesh '{file}'")
+    for mass in root.iterfind(".//inertial/mass"):
+        try:
+            value = float(mass.get("value", ""))
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise ObjectLoadError(
+                f"{urdf}: mass must be a number above 0 (a massless link never moves), "
+                f"got '{mass.get('value')}'"
+            )
     collision = urdf_collision_mesh(urdf, root, scale)
+    _, narrowest = _solid_measures(collision, urdf)
     collision_files = [
-        urdf.parent / g.get("filename", "").removeprefix("package://")
+        _urdf_mesh_path(urdf, g.get("filename", ""))
         for g in root.iterfind(".//collision/geometry/mesh")
     ]
-    parts = sum(count_obj_parts(p) for p in collision_files if p.suffix == ".obj") or 1
-    extents = tuple(float(e) for e in collision.extents)
-    return ObjectSpec(
+    spec = ObjectSpec(
         name=name,
         shape="urdf",
+        mass=_urdf_loaded_mass(urdf, scale),
         friction=friction,
         path=str(urdf),
         scale=scale,
-        extents=extents,
-        convex_parts=parts,
+        extents=tuple(float(e) for e in collision.extents),
+        min_width=narrowest,
+        convex_parts=sum(count_obj_parts(p) for p in collision_files) or 1,
         source=f"user URDF {urdf.name}",
         licence="unknown",
     )
+    return spec
+
+
+def _urdf_mesh_path(urdf: Path, filename: str) -> Path:
+    return urdf.parent / filename.removeprefix("package://")
+
+
+def _urdf_loaded_mass(urdf: Path, scale: float) -> float:
+    """Load a URDF once in a private PyBullet client; its base mass (kg)."""
+    with c_output_silenced():
+        client = BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        with c_output_silenced():
+            body = client.loadURDF(str(urdf), globalScaling=scale)
+        mass = float(client.getDynamicsInfo(body, -1)[0])
+    except pybullet.error as exc:
+        raise ObjectLoadError(f"{urdf}: PyBullet cannot load it ({exc})") from None
+    finally:
+        client.disconnect()
+    if mass <= 0:
+        raise ObjectLoadError(f"{urdf}: the base link has no mass, so it would never move")
+    return mass
 
 
 def urdf_collision_mesh(
@@ -297,22 +392,27 @@ def urdf_collision_mesh(
     if shape is None:
         raise ObjectLoadError(f"{urdf}: the URDF has no collision geometry")
 
-    def numbers(attribute: str, default: str) -> list[float]:
+    def numbers(attribute: str, count: int, default: str = "") -> list[float]:
         try:
-            return [float(x) for x in shape.get(attribute, default).split()]
+            values = [float(x) for x in shape.get(attribute, default).split()]
         except ValueError:
-            raise ObjectLoadError(f"{urdf}: bad {shape.tag} {attribute}") from None
+            values = []
+        if len(values) != count or not all(math.isfinite(v) and v > 0 for v in values):
+            raise ObjectLoadError(
+                f"{urdf}: <{shape.tag} {attribute}> needs {count} positive number(s)"
+            )
+        return values
 
     if shape.tag == "mesh":
-        path = urdf.parent / shape.get("filename", "").removeprefix("package://")
-        return load_mesh(path, numbers("scale", "1 1 1")[0] * scale)
+        path = _urdf_mesh_path(urdf, shape.get("filename", ""))
+        return load_mesh(path, numbers("scale", 3, "1 1 1")[0] * scale)
     if shape.tag == "box":
-        return trimesh.creation.box(np.asarray(numbers("size", "")) * scale)
+        return trimesh.creation.box(np.asarray(numbers("size", 3)) * scale)
     if shape.tag == "cylinder":
-        (radius,), (length,) = numbers("radius", ""), numbers("length", "")
+        (radius,), (length,) = numbers("radius", 1), numbers("length", 1)
         return trimesh.creation.cylinder(radius * scale, length * scale)
     if shape.tag == "sphere":
-        return trimesh.creation.icosphere(radius=numbers("radius", "")[0] * scale)
+        return trimesh.creation.icosphere(radius=numbers("radius", 1)[0] * scale)
     raise ObjectLoadError(f"{urdf}: unsupported collision geometry <{shape.tag}>")
 
 
@@ -327,24 +427,19 @@ def _check_unique(specs, where) -> None:
 def check_fits(spec: ObjectSpec) -> None:
     """Raise if an object can never fit the gripper or the workspace.
 
-    The gripper needs some cross-section no wider than its opening (the smallest side of
-    the object's bounding box); the workspace needs its largest side to fit.
+    The gripper needs some direction in which the object is no wider than its opening;
+    the workspace needs the object's largest side to fit.
     """
-    extents = spec.extents or (spec.size if spec.shape == "box" else None)
-    if spec.shape == "cylinder":
-        radius, height = spec.size
-        extents = (2 * radius, 2 * radius, height)
-    if extents is None:
-        return
     where = spec.path or spec.name
-    if max(extents) > WORKSPACE_SIZE_M:
+    if spec.extents and max(spec.extents) > WORKSPACE_SIZE_M:
         raise ObjectLoadError(
-            f"{where}: object '{spec.name}' is {max(extents):.3g} m long and cannot fit the "
-            f"{WORKSPACE_SIZE_M} m workspace (are the units metres?)"
+            f"{where}: object '{spec.name}' is {max(spec.extents):.3g} m long and cannot fit "
+            f"the {WORKSPACE_SIZE_M} m workspace (are the units metres?)"
         )
-    if min(extents) > MAX_OPENING_M:
+    narrowest = spec.narrowest()
+    if narrowest is not None and narrowest > MAX_OPENING_M:
         raise ObjectLoadError(
-            f"{where}: object '{spec.name}' is at least {min(extents):.3g} m across in "
+            f"{where}: object '{spec.name}' is at least {narrowest:.3g} m across in "
             f"every direction and can never fit the {MAX_OPENING_M} m gripper opening"
         )
 
@@ -355,7 +450,7 @@ def _folder_specs(folder: Path) -> tuple[ObjectSpec, ...]:
         return read_manifest(manifest)
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (*MESH_SUFFIXES, ".urdf"))
     urdf_meshes = {
-        (p.parent / m.get("filename", "")).resolve()
+        _urdf_mesh_path(p, m.get("filename", "")).resolve()
         for p in files
         if p.suffix.lower() == ".urdf"
         for m in _safe_meshes(p)

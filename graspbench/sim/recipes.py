@@ -381,7 +381,7 @@ def _star_bipyramid(rng, n_tips: int):
     for i in range(n):
         k = (i + 1) % n
         faces += [[n, k, i], [n + 1, i, k]]
-    # Every face slopes, so no two faces are parallel: few antipodal pairs.
+    # Every face slopes, so no two faces are parallel; pairs remain across the thin tips.
     return trimesh.Trimesh(vertices, np.asarray(faces))
 
 
@@ -411,7 +411,7 @@ def spiky_ball(rng):
     for vertex in trimesh.creation.icosahedron().vertices:
         direction = vertex / np.linalg.norm(vertex)
         length = _j(rng, 0.022, 0.2)
-        # Blunt cones (half-angle above atan(0.5)) so the spikes give no antipodal pairs.
+        # Blunt cones (half-angle above atan(0.5)): no antipodal pairs across a spike.
         cone = trimesh.creation.cone(length * 0.9, length + core * 0.8, sections=12)
         cone.apply_transform(trimesh.geometry.align_vectors((0, 0, 1), direction))
         spikes.append(cone)

@@ -17,6 +17,11 @@ from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
 
 SCENE_KINDS = ("isolated", "pile", "packed")
 
+
+class SceneBuildError(RuntimeError):
+    """A scene could not be built (an object never came to rest in the workspace)."""
+
+
 ISOLATED_RANGE_M = 0.05
 """An isolated object's drop point is uniform in +-this around the centre (m)."""
 ISOLATED_TRIES = 10
@@ -102,7 +107,7 @@ def _isolated(world: World, specs, rng, settle_steps: int, object_name: str | No
             return
         if body in world.objects:
             world.remove_object(body, "unsettled")
-    raise RuntimeError(f"object '{spec.name}' never came to rest in the workspace")
+    raise SceneBuildError(f"object '{spec.name}' never came to rest in the workspace")
 
 
 def _pile_box(world: World) -> list[int]:
