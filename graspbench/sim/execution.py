@@ -140,8 +140,9 @@ def _straight_line(
     for i in range(1, n_steps + 1):
         gripper.move_to(start + (end - start) * (i / n_steps), orientation)
         world.step()
-        touched |= gripper.touching()
-        if stop_on_contact and gripper.resisting_force(direction) > DESCENT_STOP_FORCE_N:
+        contacts = gripper.contacts()
+        touched |= {contact[2] for contact in contacts}
+        if stop_on_contact and gripper.resisting_force(direction, contacts) > DESCENT_STOP_FORCE_N:
             gripper.move_to(gripper.tcp_position(), orientation)
             return touched, True
     return touched, False

@@ -186,11 +186,17 @@ class Gripper:
         """Ids of the bodies the gripper is in load-carrying contact with."""
         return {contact[2] for contact in self.contacts()}
 
-    def resisting_force(self, direction) -> float:
-        """Summed contact force (N) pushing the gripper back against unit ``direction``."""
+    def resisting_force(self, direction, contacts: list[tuple] | None = None) -> float:
+        """Summed contact force (N) pushing the gripper back against unit ``direction``.
+
+        Args:
+            direction: Unit motion direction, world frame.
+            contacts: The gripper's contacts this step, if already queried.
+        """
         direction = np.asarray(direction, dtype=float)
+        contacts = self.contacts() if contacts is None else contacts
         # contact[7] is the normal on the other body, pointing towards the gripper.
-        return float(sum(c[9] * max(0.0, -float(np.dot(c[7], direction))) for c in self.contacts()))
+        return float(sum(c[9] * max(0.0, -float(np.dot(c[7], direction))) for c in contacts))
 
     def held_between_fingers(self, body_id: int) -> bool:
         """True if ``body_id`` has a load-carrying contact with both finger links."""
