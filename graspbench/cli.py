@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from graspbench import __version__
+from graspbench.planners import PlannerError
+from graspbench.protocols.compare import ReportError
+from graspbench.protocols.runner import RunError
+from graspbench.protocols.spec import ProtocolError
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objects import ObjectLoadError
 from graspbench.sim.objectsets import UnknownObjectSetError
+
+DEFAULT_RUNS = "runs"
+"""Default parent of run folders (git-ignored; results/ holds only reference tables)."""
 
 
 def _objects_list(args: argparse.Namespace) -> int:
@@ -30,6 +38,49 @@ def _objects_build(args: argparse.Namespace) -> int:
 
     print(build_set(args.set))
     return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.spec import load_protocol
+
+    protocol = load_protocol(args.protocol).with_overrides(
+        objects=args.objects, trials_per_object=args.trials, rounds=args.rounds, seed=args.seed
+    )
+    out = args.out or Path(DEFAULT_RUNS) / f"{protocol.name}-{_safe(args.planner)}"
+    try:
+        summary = run_protocol(
+            protocol, args.planner, out, args.workers, args.resume, args.overwrite
+        )
+    except KeyboardInterrupt:
+        print(f"graspbench: interrupted; the rows so far are in {out}; --resume continues")
+        return 130
+    print(summary.read_text(), end="")
+    print(f"tables written to {out}")
+    return 0
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from graspbench.protocols.compare import markdown_report
+
+    table = markdown_report(args.runs)
+    print(table, end="")
+    if args.out:
+        args.out.write_text(table)
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from graspbench.protocols.compare import compare_runs
+
+    regressed, lines = compare_runs(args.baseline, args.new)
+    for line in lines:
+        print(line)
+    return 1 if regressed else 0
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -94,6 +145,36 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(handler=_bench)
 
+    run = commands.add_parser("run", help="run a protocol with a planner, writing CSV tables")
+    run.add_argument("--planner", required=True, help="planner name or package.module:Class")
+    run.add_argument("--protocol", required=True, help="protocol name or path to a .toml file")
+    run.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
+    run.add_argument(
+        "--trials", type=_positive(1), help="isolated: override the attempts per object"
+    )
+    run.add_argument("--rounds", type=_positive(1), help="clutter-type: override the rounds")
+    run.add_argument("--seed", type=_positive(0), help="override the protocol's base seed")
+    run.add_argument(
+        "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
+    )
+    run.add_argument("--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/...)")
+    again = run.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    again.add_argument("--overwrite", action="store_true", help="replace a run in --out")
+    run.set_defaults(handler=_run)
+
+    report = commands.add_parser("report", help="compare runs in a markdown table")
+    report.add_argument("runs", nargs="+", type=Path, metavar="DIR", help="run folders")
+    report.add_argument("--out", type=Path, help="also write the table to this file")
+    report.set_defaults(handler=_report)
+
+    compare = commands.add_parser(
+        "compare", help="exit 1 if NEW's success or removal rate is significantly lower"
+    )
+    compare.add_argument("baseline", type=Path, metavar="BASELINE_DIR")
+    compare.add_argument("new", type=Path, metavar="NEW_DIR")
+    compare.set_defaults(handler=_compare)
+
     objects = commands.add_parser("objects", help="list, check or build object sets")
     actions = objects.add_subparsers(
         dest="action", required=True, metavar="ACTION", parser_class=_Parser
@@ -122,7 +203,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except (ObjectLoadError, UnknownObjectSetError) as exc:
+    except (
+        ObjectLoadError,
+        UnknownObjectSetError,
+        PlannerError,
+        ProtocolError,
+        RunError,
+        ReportError,
+    ) as exc:
         if args.debug:
             raise
         print(f"graspbench: error: {exc}", file=sys.stderr)

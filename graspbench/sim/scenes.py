@@ -28,10 +28,17 @@ ISOLATED_TRIES = 10
 """Redraws allowed when an isolated object rolls out of the workspace while settling."""
 DROP_MARGIN_M = 0.005
 """Gap between a dropped object's lowest point and what it falls onto (m)."""
-PILE_DROP_RANGE_M = 0.05
-"""Pile objects are dropped uniformly in +-this around the centre (m), as in VGN."""
 PILE_BOX_INNER_M = 0.16
-"""Inner side of the temporary box the pile is dropped into (m)."""
+"""Inner side of the temporary box a pile of up to PILE_BASE_OBJECTS is dropped into (m)."""
+PILE_BASE_OBJECTS = 5
+PILE_BOX_GROWTH_M = 0.016
+"""The box grows by this much per object beyond PILE_BASE_OBJECTS (m), up to
+PILE_BOX_MAX_INNER_M: dropped into the 0.16 m box, a 10-object household pile kept 3-6
+objects after the box was lifted (8 seeds); in a 0.24 m box it kept 6-9."""
+PILE_BOX_MAX_INNER_M = 0.24
+PILE_DROP_INSET_M = 0.03
+"""Drop points are uniform in a square this much smaller than the box on each side (m):
++-0.05 m in the 0.16 m box, as in VGN."""
 PILE_BOX_WALL_HEIGHT_M = 0.12
 PILE_BOX_WALL_THICKNESS_M = 0.01
 PILE_DROP_GAP_M = 0.02
@@ -110,9 +117,15 @@ def _isolated(world: World, specs, rng, settle_steps: int, object_name: str | No
     raise SceneBuildError(f"object '{spec.name}' never came to rest in the workspace")
 
 
-def _pile_box(world: World) -> list[int]:
+def pile_box_inner(count: int) -> float:
+    """Inner side of the pile box for ``count`` objects (m)."""
+    extra = max(0, count - PILE_BASE_OBJECTS) * PILE_BOX_GROWTH_M
+    return min(PILE_BOX_INNER_M + extra, PILE_BOX_MAX_INNER_M)
+
+
+def _pile_box(world: World, inner: float) -> list[int]:
     p = world.p
-    half_inner = PILE_BOX_INNER_M / 2
+    half_inner = inner / 2
     t = PILE_BOX_WALL_THICKNESS_M
     h = PILE_BOX_WALL_HEIGHT_M
     walls = []
@@ -128,7 +141,8 @@ def _pile_box(world: World) -> list[int]:
 
 
 def _pile(world: World, specs, rng, count: int) -> None:
-    walls = _pile_box(world)
+    inner = pile_box_inner(count)
+    walls = _pile_box(world, inner)
     p = world.p
     for spec in _choose(specs, rng, count):
         orientation = random_quaternion(rng)
@@ -138,7 +152,7 @@ def _pile(world: World, specs, rng, count: int) -> None:
         position, _ = p.getBasePositionAndOrientation(body)
         # Keep the whole bounding box inside the walls, so nothing starts inside one.
         half = max(max(high[i] - position[i], position[i] - low[i]) for i in (0, 1))
-        reach = min(PILE_DROP_RANGE_M, PILE_BOX_INNER_M / 2 - half - PILE_WALL_CLEARANCE_M)
+        reach = min(inner / 2 - PILE_DROP_INSET_M, inner / 2 - half - PILE_WALL_CLEARANCE_M)
         x, y = rng.uniform(-max(reach, 0.0), max(reach, 0.0), size=2)
         p.resetBasePositionAndOrientation(body, (x, y, position[2]), orientation)
         world.add_object(body, spec.name)

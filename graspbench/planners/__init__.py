@@ -1,0 +1,106 @@
+"""Grasp planners behind one small interface, looked up by name.
+
+A planner is built once (per worker) with no arguments and then called once per grasp:
+``planner.plan(observation, rng)`` returns image-space grasps, best first. Built-in names
+live in ``BUILTIN_PLANNERS``; ``package.module:ClassName`` loads any importable class, and
+installed packages can add names through the ``graspbench.planners`` entry-point group.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Protocol
+
+import numpy as np
+
+from graspbench.grasp import Grasp
+
+ENTRY_POINT_GROUP = "graspbench.planners"
+
+
+class PlannerError(ValueError):
+    """An unknown or unloadable planner; the message lists the valid names."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a planner sees of one scene.
+
+    Attributes:
+        depth: Depth along the optical axis, (H, W) float32, metres.
+        intrinsics: Pixel intrinsics ``width, height, fx, fy, cx, cy`` (px).
+        rgb: Colour image (H, W, 3) uint8, if the protocol provides it.
+        segmentation: Object index + 1 per pixel (H, W) int32, if provided (oracles only).
+    """
+
+    depth: np.ndarray
+    intrinsics: dict[str, float]
+    rgb: np.ndarray | None = None
+    segmentation: np.ndarray | None = None
+
+
+class Planner(Protocol):
+    """The planner interface."""
+
+    name: str
+
+    def plan(self, observation: Observation, rng: np.random.Generator) -> list[Grasp]:
+        """Image-space grasps for one observation, best first (at least one).
+
+        Args:
+            observation: The current depth image and intrinsics.
+            rng: The only source of randomness a planner may use.
+        """
+        ...
+
+
+def _builtin() -> dict[str, Callable[[], Planner]]:
+    from graspbench.planners.random_planner import RandomPlanner
+
+    return {"random": RandomPlanner}
+
+
+def planner_names() -> list[str]:
+    """Every name ``load_planner`` accepts besides ``module:Class`` paths."""
+    names = set(_builtin())
+    names |= {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return sorted(names)
+
+
+def load_planner(name: str) -> Planner:
+    """Build a planner by registry name, entry-point name or ``package.module:ClassName``.
+
+    Raises:
+        PlannerError: If the name is unknown or the class cannot be imported or built.
+    """
+    builtin = _builtin()
+    if name in builtin:
+        return builtin[name]()
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        if entry.name == name:
+            return _build(entry.load, name)
+    if ":" in name:
+        module_name, _, class_name = name.partition(":")
+
+        def find():
+            return getattr(importlib.import_module(module_name), class_name)
+
+        return _build(find, name)
+    raise PlannerError(
+        f"unknown planner '{name}': valid planners are {', '.join(planner_names())}, "
+        "or package.module:ClassName"
+    )
+
+
+def _build(find: Callable[[], Callable[[], Planner]], name: str) -> Planner:
+    try:
+        factory = find()
+    except (ImportError, AttributeError) as exc:
+        raise PlannerError(f"cannot import planner '{name}': {exc}") from None
+    planner = factory()
+    if not callable(getattr(planner, "plan", None)):
+        raise PlannerError(f"planner '{name}' has no plan(observation, rng) method")
+    return planner

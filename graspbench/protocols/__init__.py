@@ -1,0 +1,1 @@
+"""Protocols, runners, metrics and result tables. Nothing here imports torch."""

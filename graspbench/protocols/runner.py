@@ -1,0 +1,329 @@
+"""Running a protocol with any planner.
+
+Trials or rounds run in worker processes; their rows stream into ``trials.csv`` in index
+order, then ``summary.csv`` and ``per_object.csv`` are written.
+
+Every unit of work (an isolated trial or a clutter round) is a pure function of the
+protocol's seed and the unit's index, so the tables are the same for any number of
+workers; only the ``*_ms`` timing columns differ between runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing
+import platform
+import signal
+import time
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspbench.grasp import Grasp
+from graspbench.planners import Observation, load_planner
+from graspbench.protocols.spec import Protocol
+from graspbench.protocols.tables import PER_OBJECT, SUMMARY, TRIALS, write_tables
+from graspbench.sim.objectsets import object_set
+
+CONFIG = "config.json"
+COLUMNS = (
+    "protocol",
+    "objects",
+    "planner",
+    "seed",
+    "round",
+    "attempt",
+    "object",
+    "target",
+    "success",
+    "collision",
+    "no_depth",
+    "plan_ms",
+    "u",
+    "v",
+    "angle",
+    "width_px",
+    "x_m",
+    "y_m",
+    "z_m",
+    "yaw",
+    "opening_m",
+    "lift_height_m",
+    "steps",
+    "scene_objects",
+    "objects_left",
+    "end",
+)
+"""``trials.csv`` columns. Only ``plan_ms`` depends on timing. ``round`` is the unit index
+(trial or round), ``seed`` the unit's own seed; ``end`` is set on a unit's last row:
+``success``/``failure`` (isolated), ``cleared`` or ``failure_limit`` (clutter)."""
+PLANNER_STREAM = 1
+"""Spawn key separating the planner's random stream from the scene's."""
+FLOAT_DIGITS = 6
+
+
+class RunError(ValueError):
+    """A run that cannot start (refused output folder, mismatched resume, bad planner)."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One isolated trial or clutter round.
+
+    Attributes:
+        index: Position in the protocol (the ``round`` column).
+        seed: Seed of its scene, derived from (protocol seed, index).
+        object: The isolated trial's object, else None.
+    """
+
+    index: int
+    seed: int
+    object: str | None
+
+
+def units_of(protocol: Protocol) -> list[Unit]:
+    """Every unit of a protocol, in index order."""
+    if protocol.kind == "isolated":
+        names = [spec.name for spec in object_set(protocol.objects)]
+        plan = [name for name in names for _ in range(protocol.trials_per_object)]
+    else:
+        plan = [None] * protocol.rounds
+    return [Unit(i, unit_seed(protocol.seed, i), name) for i, name in enumerate(plan)]
+
+
+def unit_seed(seed: int, index: int) -> int:
+    """The scene seed of unit ``index``: independent streams from one base seed."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+# --- worker side --------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _init_worker(protocol: dict, planner_name: str, in_pool: bool = False) -> None:
+    """Build the environment and the planner once per worker process."""
+    from graspbench.envs.planar_grasp import PlanarGraspEnv
+
+    if in_pool:
+        # Ctrl-C is the driver's to handle: it stops the pool with the rows so far intact.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    spec = Protocol(**protocol)
+    _WORKER["protocol"] = spec
+    _WORKER["planner_name"] = planner_name
+    _WORKER["planner"] = load_planner(planner_name)
+    _WORKER["env"] = PlanarGraspEnv(
+        objects=spec.objects,
+        scene=spec.scene,
+        num_objects=spec.num_objects,
+        image_size=spec.image_size,
+        noise=spec.noise,
+        max_consecutive_failures=spec.max_consecutive_failures,
+    )
+
+
+def run_unit(unit: Unit) -> list[dict]:
+    """Play one unit in this worker and return its rows."""
+    protocol: Protocol = _WORKER["protocol"]
+    env = _WORKER["env"]
+    planner = _WORKER["planner"]
+    rng = np.random.default_rng(np.random.SeedSequence([protocol.seed, unit.index, PLANNER_STREAM]))
+    options = {"object": unit.object} if unit.object else None
+    obs, info = env.reset(seed=unit.seed, options=options)
+    scene_objects = len(info["objects"])
+    rows = []
+    done = False
+    while not done:
+        observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+        start = time.perf_counter()
+        grasps = planner.plan(observation, rng)
+        plan_ms = 1000.0 * (time.perf_counter() - start)
+        grasp = _first_grasp(grasps, _WORKER["planner_name"])
+        action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated or protocol.kind == "isolated"
+        end = ""
+        if done and protocol.kind == "isolated":
+            end = "success" if reward else "failure"
+        elif done:
+            end = "cleared" if terminated else "failure_limit"
+        rows.append(
+            {
+                "protocol": protocol.name,
+                "objects": protocol.objects,
+                "planner": _WORKER["planner_name"],
+                "seed": unit.seed,
+                "round": unit.index,
+                "attempt": len(rows),
+                "object": unit.object or info["object"] or info["target"] or "",
+                "target": info["target"] or "",
+                "success": int(reward > 0),
+                "collision": int(info["collision"]),
+                "no_depth": int(info["no_depth"]),
+                "plan_ms": plan_ms,
+                "u": grasp.u,
+                "v": grasp.v,
+                "angle": grasp.angle,
+                "width_px": grasp.width,
+                "x_m": info["x"],
+                "y_m": info["y"],
+                "z_m": info["z"],
+                "yaw": info["yaw"],
+                "opening_m": info["opening"],
+                "lift_height_m": info["lift_height"],
+                "steps": info["steps"],
+                "scene_objects": scene_objects,
+                "objects_left": len(info["objects"]),
+                "end": end,
+            }
+        )
+    return rows
+
+
+def _first_grasp(grasps, name: str) -> Grasp:
+    if not grasps or not isinstance(grasps[0], Grasp):
+        raise RunError(f"planner '{name}' returned no Grasp (got {grasps!r:.80})")
+    return grasps[0]
+
+
+# --- driver side --------------------------------------------------------------------------
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.{FLOAT_DIGITS}f}"
+    return str(value)
+
+
+def config_of(protocol: Protocol, planner: str) -> dict:
+    """What ``config.json`` records: the resolved protocol, planner and versions."""
+    return {
+        "protocol": protocol.as_dict(),
+        "planner": planner,
+        "versions": {
+            "graspbench": version("graspbench"),
+            "pybullet": version("pybullet"),
+            "numpy": version("numpy"),
+            "gymnasium": version("gymnasium"),
+            "python": platform.python_version(),
+        },
+    }
+
+
+def _completed_rows(path: Path) -> list[dict]:
+    """The rows of the units that finished (a unit's last row carries ``end``)."""
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    finished = {row["round"] for row in rows if row["end"]}
+    return [row for row in rows if row["round"] in finished]
+
+
+def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> set[int]:
+    """Create or reopen the output folder; the indices of units already done.
+
+    Raises:
+        RunError: If the folder holds another run and neither flag allows it, or a resume
+            does not match the stored configuration.
+    """
+    trials = out / TRIALS
+    if trials.exists() and not (resume or overwrite):
+        raise RunError(
+            f"{out} already holds a run's tables: pass --resume to continue it or "
+            "--overwrite to replace it"
+        )
+    if overwrite and out.exists():
+        for name in (TRIALS, SUMMARY, PER_OBJECT, CONFIG):
+            (out / name).unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    done: set[int] = set()
+    if resume and trials.exists():
+        stored = json.loads((out / CONFIG).read_text()) if (out / CONFIG).exists() else {}
+        if (
+            stored.get("protocol") != config["protocol"]
+            or stored.get("planner") != config["planner"]
+        ):
+            raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
+        rows = _completed_rows(trials)
+        # Rewrite without the rows of a unit that was cut off mid-way.
+        partial = trials.with_suffix(".tmp")
+        with open(partial, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=COLUMNS, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+        partial.replace(trials)
+        done = {int(row["round"]) for row in rows}
+    (out / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
+    return done
+
+
+def run_protocol(
+    protocol: Protocol,
+    planner: str,
+    out: Path,
+    workers: int = 1,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Run every unit of ``protocol`` with ``planner`` and write the tables into ``out``.
+
+    Args:
+        protocol: The resolved protocol.
+        planner: Planner name or ``package.module:ClassName``.
+        out: Output folder.
+        workers: Worker processes (spawned; each loads the planner once).
+        resume: Continue a run in ``out``, skipping finished units.
+        overwrite: Replace a run in ``out``.
+        progress: Show a progress bar.
+
+    Returns:
+        The path of ``summary.csv``.
+    """
+    load_planner(planner)  # fail fast, in this process, on an unknown planner
+    units = units_of(protocol)
+    done = prepare_output(out, config_of(protocol, planner), resume, overwrite)
+    todo = [unit for unit in units if unit.index not in done]
+    trials = out / TRIALS
+    new_file = not trials.exists()
+    with open(trials, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS, lineterminator="\n")
+        if new_file:
+            writer.writeheader()
+            handle.flush()
+        bar = tqdm(
+            total=len(units),
+            initial=len(done),
+            unit="trial" if protocol.kind == "isolated" else "round",
+            disable=None if progress else True,
+            desc=f"{protocol.name} / {planner}",
+        )
+        for rows in _results(protocol, planner, todo, workers):
+            writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
+            handle.flush()
+            bar.update(1)
+        bar.close()
+    return write_tables(out)
+
+
+def _results(protocol: Protocol, planner: str, todo: list[Unit], workers: int):
+    """Rows of each unit, in index order, from ``workers`` processes (or this one)."""
+    if workers == 1:
+        _init_worker(protocol.as_dict(), planner)
+        try:
+            for unit in todo:
+                yield run_unit(unit)
+        finally:
+            _WORKER["env"].close()
+        return
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(workers, _init_worker, (protocol.as_dict(), planner, True)) as pool:
+        try:
+            yield from pool.imap(run_unit, todo)
+        except BaseException:
+            pool.terminate()
+            raise

@@ -1,0 +1,125 @@
+"""Protocol definitions: TOML files under ``protocols/``, resolved by name or path."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+KINDS = ("isolated", "clutter")
+SCENES = ("isolated", "pile", "packed")
+
+
+class ProtocolError(ValueError):
+    """An unknown protocol or a malformed protocol file; the message names it."""
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A benchmark protocol.
+
+    Attributes:
+        name: Protocol name (written into every result row).
+        kind: ``isolated`` (one attempt per trial, each object equally often) or
+            ``clutter`` (rounds of repeated grasps until the table is empty or the
+            consecutive-failure limit is reached).
+        scene: Scene builder: ``isolated``, ``pile`` or ``packed``.
+        objects: Object set name or folder.
+        num_objects: Objects per clutter scene.
+        trials_per_object: Isolated trials per object.
+        rounds: Clutter rounds.
+        max_consecutive_failures: A round ends after this many failures in a row.
+        image_size: Camera image side (px).
+        noise: Depth noise on.
+        seed: Base seed; every trial or round is built from (seed, index) alone.
+    """
+
+    name: str
+    kind: str
+    scene: str
+    objects: str = "household"
+    num_objects: int = 1
+    trials_per_object: int = 1
+    rounds: int = 1
+    max_consecutive_failures: int = 1
+    image_size: int = 128
+    noise: bool = True
+    seed: int = 0
+
+    def as_dict(self) -> dict:
+        """Plain form, e.g. for ``config.json``."""
+        return asdict(self)
+
+    def with_overrides(self, **overrides) -> Protocol:
+        """A copy with the non-None overrides applied and validated."""
+        changed = replace(self, **{k: v for k, v in overrides.items() if v is not None})
+        return _validated(changed, "command-line override")
+
+
+def protocols_root() -> Path:
+    """The repository's ``protocols/`` folder."""
+    return Path(__file__).resolve().parents[2] / "protocols"
+
+
+def protocol_names() -> list[str]:
+    """Names of the protocol files shipped in ``protocols/``."""
+    return sorted(p.stem for p in protocols_root().glob("*.toml"))
+
+
+def load_protocol(name_or_path: str) -> Protocol:
+    """Read a protocol by shipped name or from a TOML file.
+
+    Raises:
+        ProtocolError: If it is unknown or malformed; the message names the file.
+    """
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = protocols_root() / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise ProtocolError(
+                f"unknown protocol '{name_or_path}': valid protocols are "
+                f"{', '.join(protocol_names())}, or a path to a .toml file"
+            )
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ProtocolError(f"{path}: cannot read the protocol file ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ProtocolError(f"{path}: malformed protocol file ({exc})") from None
+    known = {f.name: f for f in fields(Protocol)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ProtocolError(f"{path}: unknown keys {', '.join(unknown)}")
+    missing = [k for k in ("name", "kind", "scene") if k not in data]
+    if missing:
+        raise ProtocolError(f"{path}: missing keys {', '.join(missing)}")
+    for key, value in data.items():
+        expected = {"str": str, "int": int, "bool": bool}[known[key].type]
+        if type(value) is not expected:
+            raise ProtocolError(
+                f"{path}: '{key}' must be {known[key].type}, got {type(value).__name__}"
+            )
+    return _validated(Protocol(**data), str(path))
+
+
+def _validated(protocol: Protocol, where: str) -> Protocol:
+    problems = []
+    if protocol.kind not in KINDS:
+        problems.append(f"kind must be one of {', '.join(KINDS)}")
+    if protocol.scene not in SCENES:
+        problems.append(f"scene must be one of {', '.join(SCENES)}")
+    for key in ("num_objects", "trials_per_object", "rounds", "max_consecutive_failures"):
+        if getattr(protocol, key) < 1:
+            problems.append(f"{key} must be at least 1")
+    if protocol.image_size < 2:
+        problems.append("image_size must be at least 2")
+    if protocol.seed < 0:
+        problems.append("seed must not be negative")
+    if problems:
+        raise ProtocolError(f"{where}: {'; '.join(problems)}")
+    return protocol

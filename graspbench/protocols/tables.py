@@ -1,0 +1,112 @@
+"""Summary tables from ``trials.csv``: success and removal rates, CTPG, collision-free ratio."""
+
+from __future__ import annotations
+
+import csv
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from graspbench.protocols.metrics import wilson_interval
+
+TRIALS = "trials.csv"
+SUMMARY = "summary.csv"
+PER_OBJECT = "per_object.csv"
+SUMMARY_COLUMNS = (
+    "protocol",
+    "objects",
+    "planner",
+    "attempts",
+    "successes",
+    "success_rate",
+    "ci_low",
+    "ci_high",
+    "rounds",
+    "objects_placed",
+    "objects_removed",
+    "removal_rate",
+    "ctpg_ms_median",
+    "ctpg_ms_p95",
+    "collision_free_ratio",
+)
+"""``summary.csv`` columns; rates are fractions, ``ci_*`` the Wilson 95 % interval of the
+success rate, removal figures only for clutter-type protocols, CTPG (planning time per
+grasp, around the planner call only) in milliseconds."""
+PER_OBJECT_COLUMNS = ("object", "attempts", "successes", "success_rate", "ci_low", "ci_high")
+P95 = 95
+
+
+def read_trials(folder: Path) -> list[dict]:
+    """The rows of a run's ``trials.csv``."""
+    with open(folder / TRIALS, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def summarise(rows: list[dict]) -> dict:
+    """The ``summary.csv`` row of a run."""
+    attempts = len(rows)
+    successes = sum(int(r["success"]) for r in rows)
+    low, high = wilson_interval(successes, attempts)
+    first_rows = {r["round"]: r for r in reversed(rows)}  # the first row of each unit
+    clutter = any(r["end"] in ("cleared", "failure_limit") for r in rows)
+    placed = sum(int(r["scene_objects"]) for r in first_rows.values()) if clutter else 0
+    plan_ms = [float(r["plan_ms"]) for r in rows]
+    head = rows[0] if rows else {"protocol": "", "objects": "", "planner": ""}
+    return {
+        "protocol": head["protocol"],
+        "objects": head["objects"],
+        "planner": head["planner"],
+        "attempts": attempts,
+        "successes": successes,
+        "success_rate": successes / attempts if attempts else 0.0,
+        "ci_low": low,
+        "ci_high": high,
+        "rounds": len(first_rows),
+        "objects_placed": placed if clutter else "",
+        "objects_removed": successes if clutter else "",
+        "removal_rate": successes / placed if clutter and placed else "",
+        "ctpg_ms_median": statistics.median(plan_ms) if plan_ms else 0.0,
+        "ctpg_ms_p95": float(np.percentile(plan_ms, P95)) if plan_ms else 0.0,
+        "collision_free_ratio": (
+            1 - sum(int(r["collision"]) for r in rows) / attempts if attempts else 0.0
+        ),
+    }
+
+
+def per_object(rows: list[dict]) -> list[dict]:
+    """Success per object (isolated: the placed object; clutter: the object aimed at)."""
+    table = []
+    for name in sorted({r["object"] for r in rows}):
+        mine = [r for r in rows if r["object"] == name]
+        successes = sum(int(r["success"]) for r in mine)
+        low, high = wilson_interval(successes, len(mine))
+        table.append(
+            {
+                "object": name or "(table)",
+                "attempts": len(mine),
+                "successes": successes,
+                "success_rate": successes / len(mine),
+                "ci_low": low,
+                "ci_high": high,
+            }
+        )
+    return table
+
+
+def _write(path: Path, columns, rows) -> None:
+    partial = path.with_suffix(".tmp")
+    with open(partial, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in row.items()})
+    partial.replace(path)
+
+
+def write_tables(folder: Path) -> Path:
+    """Write ``summary.csv`` and ``per_object.csv`` from ``trials.csv``; the summary path."""
+    rows = read_trials(folder)
+    _write(folder / SUMMARY, SUMMARY_COLUMNS, [summarise(rows)])
+    _write(folder / PER_OBJECT, PER_OBJECT_COLUMNS, per_object(rows))
+    return folder / SUMMARY

@@ -1,0 +1,248 @@
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from graspbench.planners import Observation, PlannerError, load_planner, planner_names
+from graspbench.protocols.compare import compare_runs, markdown_report
+from graspbench.protocols.metrics import significantly_lower, wilson_interval
+from graspbench.protocols.runner import RunError, run_protocol, units_of
+from graspbench.protocols.spec import ProtocolError, load_protocol, protocol_names
+
+TIMING_COLUMNS = ("plan_ms",)
+TINY_CLUTTER = """
+name = "tiny_clutter"
+kind = "clutter"
+scene = "pile"
+objects = "primitives"
+num_objects = 3
+rounds = 3
+max_consecutive_failures = 2
+image_size = 48
+noise = true
+seed = 5
+"""
+TINY_ISOLATED = """
+name = "tiny_isolated"
+kind = "isolated"
+scene = "isolated"
+objects = "primitives"
+trials_per_object = 1
+max_consecutive_failures = 1
+image_size = 48
+seed = 3
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    (tmp_path / "tiny_clutter.toml").write_text(TINY_CLUTTER)
+    (tmp_path / "tiny_isolated.toml").write_text(TINY_ISOLATED)
+    return tmp_path
+
+
+def rows_without_timing(folder):
+    with open(folder / "trials.csv", newline="") as handle:
+        return [
+            {k: v for k, v in row.items() if k not in TIMING_COLUMNS}
+            for row in csv.DictReader(handle)
+        ]
+
+
+def test_shipped_protocols_load():
+    assert {"isolated", "clutter", "pile", "packed"} <= set(protocol_names())
+    isolated = load_protocol("isolated")
+    assert (isolated.kind, isolated.trials_per_object, isolated.objects) == (
+        "isolated",
+        6,
+        "household",
+    )
+    assert len(units_of(isolated)) == 108  # the paper's 18 objects x 6
+    clutter = load_protocol("clutter")
+    assert (clutter.num_objects, clutter.rounds, clutter.max_consecutive_failures) == (10, 10, 5)
+    assert load_protocol("pile").max_consecutive_failures == 2
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("name = 'x'\nkind = 'isolated'\nscene = ", "malformed protocol file"),
+        ("name = 'x'\nkind = 'isolated'\nscene = 'isolated'\ncolour = 1\n", "unknown keys colour"),
+        ("name = 'x'\nkind = 'isolated'\n", "missing keys scene"),
+        (
+            "name = 'x'\nkind = 'isolated'\nscene = 'isolated'\nrounds = '3'\n",
+            "'rounds' must be int",
+        ),
+        ("name = 'x'\nkind = 'heap'\nscene = 'isolated'\n", "kind must be one of"),
+        ("name = 'x'\nkind = 'clutter'\nscene = 'pile'\nrounds = 0\n", "rounds must be at least 1"),
+    ],
+)
+def test_malformed_protocol_files_are_named_errors(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ProtocolError, match=message) as error:
+        load_protocol(str(path))
+    assert "bad.toml" in str(error.value)
+
+
+def test_unknown_protocol_lists_the_valid_ones():
+    with pytest.raises(ProtocolError, match="valid protocols are .*clutter.*isolated"):
+        load_protocol("marathon")
+
+
+def test_planner_registry():
+    assert "random" in planner_names()
+    assert load_planner("graspbench.planners.random_planner:RandomPlanner").name == "random"
+    with pytest.raises(PlannerError, match="valid planners are .*random"):
+        load_planner("psychic")
+    with pytest.raises(PlannerError, match="cannot import planner"):
+        load_planner("no_such_module:Planner")
+
+
+def test_random_planner_aims_above_the_table_within_the_opening():
+    depth = np.full((40, 40), 0.5, dtype=np.float32)
+    depth[10:15, 20:30] = 0.45
+    observation = Observation(depth, {"fx": 100.0, "fy": 100.0, "cx": 19.5, "cy": 19.5})
+    planner = load_planner("random")
+    for seed in range(20):
+        (grasp,) = planner.plan(observation, np.random.default_rng(seed))
+        assert 10 <= grasp.v < 15 and 20 <= grasp.u < 30
+        assert 0 <= grasp.width <= 0.085 * 100 / 0.45 + 1e-9
+
+
+def test_wilson_interval_and_regression_test():
+    low, high = wilson_interval(81, 100)
+    assert (round(low, 3), round(high, 3)) == (0.722, 0.875)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    assert significantly_lower(80, 100, 60, 100)[0]
+    assert not significantly_lower(80, 100, 75, 100)[0]
+    assert not significantly_lower(50, 100, 90, 100)[0]  # better is never a regression
+
+
+def test_same_seed_same_tables_for_any_worker_count_and_compare_passes(tiny):
+    protocol = load_protocol(str(tiny / "tiny_clutter.toml"))
+    run_protocol(protocol, "random", tiny / "a", workers=1, progress=False)
+    run_protocol(protocol, "random", tiny / "b", workers=2, progress=False)
+    a, b = rows_without_timing(tiny / "a"), rows_without_timing(tiny / "b")
+    assert a == b and len({row["round"] for row in a}) == 3
+    assert all(row["end"] for row in a if row is a[-1])
+    regressed, lines = compare_runs(tiny / "a", tiny / "b")
+    assert not regressed and len(lines) == 2  # success and removal rates
+    summary = (tiny / "a" / "summary.csv").read_text().splitlines()
+    assert summary[0].startswith("protocol,objects,planner,attempts,successes,success_rate")
+    assert "| random | tiny_clutter | primitives |" in markdown_report([tiny / "a"])
+
+
+def test_compare_flags_an_injected_regression(tiny):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml")).with_overrides(trials_per_object=4)
+    run_protocol(protocol, "random", tiny / "base", progress=False)
+    rows = list(csv.DictReader(open(tiny / "base" / "trials.csv", newline="")))
+    (tiny / "worse").mkdir()
+    with open(tiny / "worse" / "trials.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=rows[0].keys(), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({**row, "success": 0})
+    base_successes = sum(int(r["success"]) for r in rows)
+    if base_successes < 5:  # inject successes into the baseline so a drop is detectable
+        with open(tiny / "base" / "trials.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=rows[0].keys(), lineterminator="\n")
+            writer.writeheader()
+            for i, row in enumerate(rows):
+                writer.writerow({**row, "success": int(i % 2 == 0)})
+    regressed, lines = compare_runs(tiny / "base", tiny / "worse")
+    assert regressed and "REGRESSION" in lines[0]
+
+
+def test_interrupted_run_resumes_to_the_same_table(tiny):
+    protocol = load_protocol(str(tiny / "tiny_clutter.toml"))
+    run_protocol(protocol, "random", tiny / "full", progress=False)
+    full = rows_without_timing(tiny / "full")
+    cut = tiny / "cut"
+    run_protocol(protocol, "random", cut, progress=False)
+    lines = (cut / "trials.csv").read_text().splitlines(keepends=True)
+    # Keep the header, the first round and half of the next: as if killed mid-round.
+    first_round = [line for line in lines[1:] if line.split(",")[4] == "0"]
+    second_round = [line for line in lines[1:] if line.split(",")[4] == "1"]
+    kept = [lines[0], *first_round, *second_round[: max(1, len(second_round) // 2)]]
+    if len(second_round) == 1:
+        kept[-1] = kept[-1].rsplit(",", 1)[0] + ",\n"  # its end marker not yet written
+    (cut / "trials.csv").write_text("".join(kept))
+    with pytest.raises(RunError, match="--resume"):
+        run_protocol(protocol, "random", cut, progress=False)
+    run_protocol(protocol, "random", cut, resume=True, progress=False)
+    assert rows_without_timing(cut) == full
+
+
+def test_resume_refuses_another_protocol(tiny):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    run_protocol(protocol, "random", tiny / "run", progress=False)
+    with pytest.raises(RunError, match="another protocol"):
+        run_protocol(protocol.with_overrides(seed=9), "random", tiny / "run", resume=True)
+
+
+def cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "graspbench.cli", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+def test_cli_run_smoke(tiny):
+    out = tiny / "smoke"
+    result = cli(
+        "run",
+        "--planner",
+        "random",
+        "--protocol",
+        str(tiny / "tiny_isolated.toml"),
+        "--trials",
+        "1",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    )
+    assert result.returncode == 0, result.stderr
+    assert "tables written to" in result.stdout
+    assert {p.name for p in out.iterdir()} == {
+        "trials.csv",
+        "summary.csv",
+        "per_object.csv",
+        "config.json",
+    }
+    again = cli(
+        "run",
+        "--planner",
+        "random",
+        "--protocol",
+        str(tiny / "tiny_isolated.toml"),
+        "--out",
+        str(out),
+    )
+    assert again.returncode == 2 and "--resume" in again.stderr
+    assert cli("compare", str(out), str(out)).returncode == 0
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (("run", "--planner", "psychic", "--protocol", "isolated"), "valid planners are"),
+        (("run", "--planner", "random", "--protocol", "marathon"), "valid protocols are"),
+        (
+            ("run", "--planner", "random", "--protocol", "isolated", "--workers", "0"),
+            "below the minimum 1",
+        ),
+        (
+            ("run", "--planner", "random", "--protocol", "isolated", "--objects", "kitchen"),
+            "unknown object set",
+        ),
+        (("compare", "/nonexistent/a", "/nonexistent/b"), "no trials.csv here"),
+    ],
+)
+def test_cli_run_errors_are_one_line(args, message):
+    result = cli(*args)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0]
