@@ -246,3 +246,22 @@ def test_cli_run_errors_are_one_line(args, message):
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
+
+
+class NaNPlanner:
+    """A planner whose network produced NaNs."""
+
+    name = "nan"
+
+    def plan(self, observation, rng):
+        from graspbench.grasp import Grasp
+
+        return [Grasp(float("nan"), 3.0, 0.0, 10.0)]
+
+
+def test_a_failing_planner_is_reported_with_the_trial_and_seed(tiny):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    with pytest.raises(
+        RunError, match=r"trial/round 0 \(seed \d+\) failed: ValueError: .*non-finite"
+    ):
+        run_protocol(protocol, f"{__name__}:NaNPlanner", tiny / "nan", progress=False)

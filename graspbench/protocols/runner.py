@@ -128,7 +128,20 @@ def _init_worker(protocol: dict, planner_name: str, in_pool: bool = False) -> No
 
 
 def run_unit(unit: Unit) -> list[dict]:
-    """Play one unit in this worker and return its rows."""
+    """Play one unit in this worker and return its rows.
+
+    Raises:
+        RunError: Whatever went wrong, with the unit's index and seed to replay it.
+    """
+    try:
+        return _play(unit)
+    except Exception as exc:
+        raise RunError(
+            f"trial/round {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
+        ) from None
+
+
+def _play(unit: Unit) -> list[dict]:
     protocol: Protocol = _WORKER["protocol"]
     env = _WORKER["env"]
     planner = _WORKER["planner"]
