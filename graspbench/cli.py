@@ -47,13 +47,16 @@ def _run(args: argparse.Namespace) -> int:
     protocol = load_protocol(args.protocol).with_overrides(
         objects=args.objects, trials_per_object=args.trials, rounds=args.rounds, seed=args.seed
     )
-    out = args.out or Path(DEFAULT_RUNS) / f"{protocol.name}-{_safe(args.planner)}"
+    out = args.out or Path(DEFAULT_RUNS) / f"{_safe(protocol.name)}-{_safe(args.planner)}"
     try:
         summary = run_protocol(
             protocol, args.planner, out, args.workers, args.resume, args.overwrite
         )
     except KeyboardInterrupt:
-        print(f"graspbench: interrupted; the rows so far are in {out}; --resume continues")
+        print(
+            f"graspbench: interrupted; the rows so far are in {out}; --resume continues",
+            file=sys.stderr,
+        )
         return 130
     print(summary.read_text(), end="")
     print(f"tables written to {out}")
@@ -77,7 +80,7 @@ def _report(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from graspbench.protocols.compare import compare_runs
 
-    regressed, lines = compare_runs(args.baseline, args.new)
+    regressed, lines = compare_runs(args.baseline, args.new, exact=args.exact)
     for line in lines:
         print(line)
     return 1 if regressed else 0
@@ -173,6 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("baseline", type=Path, metavar="BASELINE_DIR")
     compare.add_argument("new", type=Path, metavar="NEW_DIR")
+    compare.add_argument(
+        "--exact",
+        action="store_true",
+        help="also fail if trials.csv differs outside its timing columns (same-seed reruns)",
+    )
     compare.set_defaults(handler=_compare)
 
     objects = commands.add_parser("objects", help="list, check or build object sets")

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from graspbench.planners import Observation, PlannerError, load_planner, planner_names
-from graspbench.protocols.compare import compare_runs, markdown_report
+from graspbench.protocols.compare import ReportError, compare_runs, markdown_report
 from graspbench.protocols.metrics import significantly_lower, wilson_interval
 from graspbench.protocols.runner import RunError, run_protocol, units_of
 from graspbench.protocols.spec import ProtocolError, load_protocol, protocol_names
+from graspbench.sim.gripper import MAX_OPENING_M
 
 TIMING_COLUMNS = ("plan_ms",)
 TINY_CLUTTER = """
@@ -77,6 +78,8 @@ def test_shipped_protocols_load():
         ),
         ("name = 'x'\nkind = 'heap'\nscene = 'isolated'\n", "kind must be one of"),
         ("name = 'x'\nkind = 'clutter'\nscene = 'pile'\nrounds = 0\n", "rounds must be at least 1"),
+        ("name = 'x'\nkind = 'clutter'\nscene = 'isolated'\n", "goes with scene 'isolated'"),
+        ("name = 'x'\nkind = 'clutter'\nscene = 'pile'\nnum_objects = 500\n", "at most 64"),
     ],
 )
 def test_malformed_protocol_files_are_named_errors(tmp_path, text, message):
@@ -109,7 +112,7 @@ def test_random_planner_aims_above_the_table_within_the_opening():
     for seed in range(20):
         (grasp,) = planner.plan(observation, np.random.default_rng(seed))
         assert 10 <= grasp.v < 15 and 20 <= grasp.u < 30
-        assert 0 <= grasp.width <= 0.085 * 100 / 0.45 + 1e-9
+        assert 0 <= grasp.width <= MAX_OPENING_M * 100 / 0.45 + 1e-9
 
 
 def test_wilson_interval_and_regression_test():
@@ -127,7 +130,8 @@ def test_same_seed_same_tables_for_any_worker_count_and_compare_passes(tiny):
     run_protocol(protocol, "random", tiny / "b", workers=2, progress=False)
     a, b = rows_without_timing(tiny / "a"), rows_without_timing(tiny / "b")
     assert a == b and len({row["round"] for row in a}) == 3
-    assert all(row["end"] for row in a if row is a[-1])
+    ends = [row["end"] for row in a]
+    assert ends.count("") == len(a) - 3 and set(ends) - {""} <= {"cleared", "failure_limit"}
     regressed, lines = compare_runs(tiny / "a", tiny / "b")
     assert not regressed and len(lines) == 2  # success and removal rates
     summary = (tiny / "a" / "summary.csv").read_text().splitlines()
@@ -140,6 +144,7 @@ def test_compare_flags_an_injected_regression(tiny):
     run_protocol(protocol, "random", tiny / "base", progress=False)
     rows = list(csv.DictReader(open(tiny / "base" / "trials.csv", newline="")))
     (tiny / "worse").mkdir()
+    (tiny / "worse" / "config.json").write_text((tiny / "base" / "config.json").read_text())
     with open(tiny / "worse" / "trials.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=rows[0].keys(), lineterminator="\n")
         writer.writeheader()
@@ -265,3 +270,48 @@ def test_a_failing_planner_is_reported_with_the_trial_and_seed(tiny):
         RunError, match=r"trial/round 0 \(seed \d+\) failed: ValueError: .*non-finite"
     ):
         run_protocol(protocol, f"{__name__}:NaNPlanner", tiny / "nan", progress=False)
+
+
+class OffImagePlanner:
+    name = "off"
+
+    def plan(self, observation, rng):
+        from graspbench.grasp import Grasp
+
+        return [Grasp(1e6, -5.0, 0.0, 10.0)]
+
+
+class BrokenPlanner:
+    def __init__(self):
+        raise RuntimeError("cuda missing")
+
+
+def test_planner_bugs_are_clear_errors_and_leave_no_run_behind(tiny):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    with pytest.raises(RunError, match="outside the image"):
+        run_protocol(protocol, f"{__name__}:OffImagePlanner", tiny / "off", progress=False)
+    with pytest.raises(PlannerError, match="could not be built: RuntimeError: cuda missing"):
+        run_protocol(protocol, f"{__name__}:BrokenPlanner", tiny / "broken", progress=False)
+    # The failed runs wrote at most a header, which does not block a fresh run.
+    run_protocol(protocol, "random", tiny / "off", progress=False)
+    (tiny / "a_file").write_text("")
+    with pytest.raises(RunError, match="is a file"):
+        run_protocol(protocol, "random", tiny / "a_file", progress=False)
+
+
+def test_compare_refuses_runs_of_different_protocols_and_exact_spots_changes(tiny):
+    isolated = load_protocol(str(tiny / "tiny_isolated.toml"))
+    run_protocol(isolated, "random", tiny / "one", progress=False)
+    run_protocol(isolated.with_overrides(seed=4), "random", tiny / "other_seed", progress=False)
+    with pytest.raises(ReportError, match="different protocols"):
+        compare_runs(tiny / "one", tiny / "other_seed")
+    run_protocol(isolated, "random", tiny / "again", progress=False)
+    assert compare_runs(tiny / "one", tiny / "again", exact=True)[0] is False
+    trials = tiny / "again" / "trials.csv"
+    lines = trials.read_text().splitlines(keepends=True)
+    cells = lines[3].split(",")
+    cells[12] = "1.000000"  # the u of the third attempt
+    lines[3] = ",".join(cells)
+    trials.write_text("".join(lines))
+    regressed, report = compare_runs(tiny / "one", tiny / "again", exact=True)
+    assert regressed and "DIFFERS from the baseline from line 4" in report[-1]

@@ -70,37 +70,52 @@ def planner_names() -> list[str]:
     return sorted(names)
 
 
-def load_planner(name: str) -> Planner:
-    """Build a planner by registry name, entry-point name or ``package.module:ClassName``.
+def planner_factory(name: str) -> Callable[[], Planner]:
+    """The callable that builds a planner, resolved by name without building it.
+
+    Accepts a registry name, an entry-point name or ``package.module:ClassName``.
 
     Raises:
-        PlannerError: If the name is unknown or the class cannot be imported or built.
+        PlannerError: If the name is unknown or cannot be imported.
     """
     builtin = _builtin()
     if name in builtin:
-        return builtin[name]()
+        return builtin[name]
     for entry in entry_points(group=ENTRY_POINT_GROUP):
         if entry.name == name:
-            return _build(entry.load, name)
+            return _import(entry.load, name)
     if ":" in name:
         module_name, _, class_name = name.partition(":")
-
-        def find():
-            return getattr(importlib.import_module(module_name), class_name)
-
-        return _build(find, name)
+        return _import(lambda: getattr(importlib.import_module(module_name), class_name), name)
     raise PlannerError(
         f"unknown planner '{name}': valid planners are {', '.join(planner_names())}, "
         "or package.module:ClassName"
     )
 
 
-def _build(find: Callable[[], Callable[[], Planner]], name: str) -> Planner:
+def _import(find: Callable[[], object], name: str) -> Callable[[], Planner]:
     try:
         factory = find()
     except (ImportError, AttributeError) as exc:
         raise PlannerError(f"cannot import planner '{name}': {exc}") from None
-    planner = factory()
+    if not callable(factory):
+        raise PlannerError(f"planner '{name}' is not a class or factory")
+    return factory
+
+
+def load_planner(name: str) -> Planner:
+    """Build a planner by name (see :func:`planner_factory`).
+
+    Raises:
+        PlannerError: If the name is unknown, or the planner cannot be imported or built.
+    """
+    factory = planner_factory(name)
+    try:
+        planner = factory()
+    except Exception as exc:
+        raise PlannerError(
+            f"planner '{name}' could not be built: {type(exc).__name__}: {exc}"
+        ) from None
     if not callable(getattr(planner, "plan", None)):
         raise PlannerError(f"planner '{name}' has no plan(observation, rng) method")
     return planner

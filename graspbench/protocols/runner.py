@@ -25,12 +25,12 @@ import numpy as np
 from tqdm import tqdm
 
 from graspbench.grasp import Grasp
-from graspbench.planners import Observation, load_planner
+from graspbench.planners import Observation, load_planner, planner_factory
+from graspbench.protocols.compare import CONFIG
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import PER_OBJECT, SUMMARY, TRIALS, write_tables
 from graspbench.sim.objectsets import object_set
 
-CONFIG = "config.json"
 COLUMNS = (
     "protocol",
     "objects",
@@ -65,6 +65,7 @@ COLUMNS = (
 PLANNER_STREAM = 1
 """Spawn key separating the planner's random stream from the scene's."""
 FLOAT_DIGITS = 6
+"""Decimals of floats in ``trials.csv`` (micrometres, microradians, nanoseconds)."""
 
 
 class RunError(ValueError):
@@ -156,7 +157,7 @@ def _play(unit: Unit) -> list[dict]:
         start = time.perf_counter()
         grasps = planner.plan(observation, rng)
         plan_ms = 1000.0 * (time.perf_counter() - start)
-        grasp = _first_grasp(grasps, _WORKER["planner_name"])
+        grasp = _first_grasp(grasps, _WORKER["planner_name"], info["intrinsics"])
         action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated or protocol.kind == "isolated"
@@ -198,18 +199,21 @@ def _play(unit: Unit) -> list[dict]:
     return rows
 
 
-def _first_grasp(grasps, name: str) -> Grasp:
+def _first_grasp(grasps, name: str, intrinsics: dict) -> Grasp:
     if not grasps or not isinstance(grasps[0], Grasp):
         raise RunError(f"planner '{name}' returned no Grasp (got {grasps!r:.80})")
-    return grasps[0]
+    grasp = grasps[0]
+    if not (0 <= grasp.u <= intrinsics["width"] - 1 and 0 <= grasp.v <= intrinsics["height"] - 1):
+        raise RunError(f"planner '{name}' returned a grasp outside the image: {grasp}")
+    return grasp
 
 
 # --- driver side --------------------------------------------------------------------------
 
 
 def _format(value) -> str:
-    if isinstance(value, float):
-        return "nan" if math.isnan(value) else f"{value:.{FLOAT_DIGITS}f}"
+    if isinstance(value, float | np.floating):
+        return "nan" if math.isnan(value) else f"{float(value):.{FLOAT_DIGITS}f}"
     return str(value)
 
 
@@ -236,6 +240,11 @@ def _completed_rows(path: Path) -> list[dict]:
     return [row for row in rows if row["round"] in finished]
 
 
+def _has_rows(path: Path) -> bool:
+    with open(path, newline="") as handle:
+        return sum(1 for _ in handle) > 1
+
+
 def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> set[int]:
     """Create or reopen the output folder; the indices of units already done.
 
@@ -244,6 +253,10 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             does not match the stored configuration.
     """
     trials = out / TRIALS
+    if out.exists() and not out.is_dir():
+        raise RunError(f"{out} is a file, not an output folder")
+    if trials.exists() and not _has_rows(trials):
+        trials.unlink()  # a run that failed before its first row left only a header
     if trials.exists() and not (resume or overwrite):
         raise RunError(
             f"{out} already holds a run's tables: pass --resume to continue it or "
@@ -297,7 +310,9 @@ def run_protocol(
     Returns:
         The path of ``summary.csv``.
     """
-    load_planner(planner)  # fail fast, in this process, on an unknown planner
+    # Fail fast, before any file is written: an unknown planner or a bad object set.
+    planner_factory(planner)
+    object_set(protocol.objects)
     units = units_of(protocol)
     done = prepare_output(out, config_of(protocol, planner), resume, overwrite)
     todo = [unit for unit in units if unit.index not in done]

@@ -12,6 +12,8 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 KINDS = ("isolated", "clutter")
+MAX_SCENE_OBJECTS = 64
+"""As the environment's segmentation labels allow."""
 SCENES = ("isolated", "pile", "packed")
 
 
@@ -113,6 +115,10 @@ def _validated(protocol: Protocol, where: str) -> Protocol:
         problems.append(f"kind must be one of {', '.join(KINDS)}")
     if protocol.scene not in SCENES:
         problems.append(f"scene must be one of {', '.join(SCENES)}")
+    if (protocol.kind == "isolated") != (protocol.scene == "isolated"):
+        problems.append("kind 'isolated' goes with scene 'isolated', and only with it")
+    if protocol.num_objects > MAX_SCENE_OBJECTS:
+        problems.append(f"num_objects must be at most {MAX_SCENE_OBJECTS}")
     for key in ("num_objects", "trials_per_object", "rounds", "max_consecutive_failures"):
         if getattr(protocol, key) < 1:
             problems.append(f"{key} must be at least 1")

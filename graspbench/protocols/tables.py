@@ -31,10 +31,14 @@ SUMMARY_COLUMNS = (
     "collision_free_ratio",
 )
 """``summary.csv`` columns; rates are fractions, ``ci_*`` the Wilson 95 % interval of the
-success rate, removal figures only for clutter-type protocols, CTPG (planning time per
-grasp, around the planner call only) in milliseconds."""
+success rate, CTPG (planning time per grasp, around the planner call only) in
+milliseconds. Removal figures, for clutter-type protocols only: ``objects_placed`` counts
+the objects present once each round's scene has settled (objects that rolled out of the
+workspace while it was built are not counted), ``removal_rate`` is the share of those
+grasped and removed."""
 PER_OBJECT_COLUMNS = ("object", "attempts", "successes", "success_rate", "ci_low", "ci_high")
 P95 = 95
+"""Percentile of the CTPG tail figure."""
 
 
 def read_trials(folder: Path) -> list[dict]:
@@ -75,7 +79,11 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def per_object(rows: list[dict]) -> list[dict]:
-    """Success per object (isolated: the placed object; clutter: the object aimed at)."""
+    """Success per object.
+
+    Isolated: the placed object. Clutter: the object grasped, else the one aimed at
+    (under the grasp centre), else ``(table)``.
+    """
     table = []
     for name in sorted({r["object"] for r in rows}):
         mine = [r for r in rows if r["object"] == name]
