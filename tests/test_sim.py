@@ -248,11 +248,14 @@ def test_pile_objects_never_start_inside_the_box_walls(world):
 
 
 def test_gripper_constants_match_its_urdf(world, gripper):
-    from graspbench.sim.gripper import FINGER_LENGTH_M
+    from graspbench.sim.gripper import FINGER_LENGTH_M, FINGER_THICKNESS_M, FINGER_WIDTH_M
 
     p = world.p
     limits = [p.getJointInfo(gripper.body_id, j)[9] for j in gripper.finger_joints]
     assert sum(limits) == pytest.approx(MAX_OPENING_M)
     for link in gripper.finger_joints:
         (low, high) = p.getAABB(gripper.body_id, link)
-        assert high[2] - low[2] == pytest.approx(FINGER_LENGTH_M, abs=0.003)  # AABB margin
+        size = np.subtract(high, low)  # AABBs carry a few-millimetre collision margin
+        assert size == pytest.approx(
+            [FINGER_THICKNESS_M, FINGER_WIDTH_M, FINGER_LENGTH_M], abs=0.003
+        )

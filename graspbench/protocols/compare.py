@@ -10,9 +10,8 @@ import json
 from pathlib import Path
 
 from graspbench.protocols.metrics import significantly_lower
-from graspbench.protocols.tables import TRIALS, read_trials, summarise
+from graspbench.protocols.tables import CONFIG, TRIALS, read_trials, summarise
 
-CONFIG = "config.json"
 TIMING_SUFFIXES = ("_ms", "_s")
 """Columns ending so hold timings, the only values two runs of one seed may differ in."""
 

@@ -26,9 +26,8 @@ from tqdm import tqdm
 
 from graspbench.grasp import Grasp
 from graspbench.planners import Observation, load_planner, planner_factory
-from graspbench.protocols.compare import CONFIG
 from graspbench.protocols.spec import Protocol
-from graspbench.protocols.tables import PER_OBJECT, SUMMARY, TRIALS, write_tables
+from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
 from graspbench.sim.objectsets import object_set
 
 COLUMNS = (

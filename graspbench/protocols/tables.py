@@ -11,6 +11,7 @@ import numpy as np
 from graspbench.protocols.metrics import wilson_interval
 
 TRIALS = "trials.csv"
+CONFIG = "config.json"
 SUMMARY = "summary.csv"
 PER_OBJECT = "per_object.csv"
 SUMMARY_COLUMNS = (

@@ -17,6 +17,9 @@ MAX_OPENING_M = 0.085
 """Largest distance between the finger pads (m)."""
 FINGER_LENGTH_M = 0.05
 """Finger length along the approach axis (m): how deep the gripper can reach past a rim."""
+FINGER_WIDTH_M = 0.02
+FINGER_THICKNESS_M = 0.01
+"""Finger pad footprint (m): width across the closing axis, thickness along it."""
 FINGER_FRICTION = 1.0
 """Lateral friction of the finger pads (rubber-like; PyBullet combines coefficients by
 multiplying, so a 0.6 object gives 0.6 at the contact)."""

@@ -20,7 +20,13 @@ import trimesh
 
 from graspbench.grasp import WorldGrasp
 from graspbench.sim.execution import EPSILON_M, execute_grasp
-from graspbench.sim.gripper import FINGER_FRICTION, MAX_OPENING_M, Gripper
+from graspbench.sim.gripper import (
+    FINGER_FRICTION,
+    FINGER_THICKNESS_M,
+    FINGER_WIDTH_M,
+    MAX_OPENING_M,
+    Gripper,
+)
 from graspbench.sim.meshes import (
     RAY_OFFSET_M,
     antipodal_fraction,
@@ -42,9 +48,6 @@ OPENING_MARGIN_M = 0.02
 """The oracle opens up to this much wider than the contact pair (m), within the maximum."""
 MIN_CLEARANCE_M = 0.005
 """Contact pairs need at least this much room (m) inside the maximum opening."""
-FINGER_WIDTH_M = 0.02
-FINGER_THICKNESS_M = 0.01
-"""Finger pad footprint (m), as in the gripper URDF."""
 PAD_SAMPLE_INSET_M = 0.001
 """Pad footprints are probed this far inside their edges (m)."""
 PAD_CLEARANCE_TOLERANCE_M = 0.002
