@@ -146,6 +146,27 @@ def grasp_to_world(grasp: Grasp, camera: Camera, depth_m: float) -> WorldGrasp:
     return WorldGrasp(position=centre, yaw=wrap_angle(yaw), opening=float(np.linalg.norm(delta)))
 
 
+def lift_grasp(grasp: Grasp, depth_image: np.ndarray, camera: Camera) -> WorldGrasp | None:
+    """Lift an image-space grasp into the world with the depth read at its centre pixel.
+
+    This is how the benchmark executes a planner's grasp: the depth is the one the planner
+    observed (noise included), read at the nearest pixel.
+
+    Args:
+        grasp: Image-space grasp.
+        depth_image: The observed depth image (H, W), metres along the optical axis.
+        camera: The camera the image came from.
+
+    Returns:
+        The world grasp, or None where the centre pixel has no depth reading.
+    """
+    row, col = camera.pixel_index(grasp.u, grasp.v)
+    depth = float(depth_image[row, col])
+    if not camera.reads(depth):
+        return None
+    return grasp_to_world(grasp, camera, depth)
+
+
 def world_to_grasp(world: WorldGrasp, camera: Camera, quality: float = 1.0) -> Grasp:
     """Project a world grasp into a camera's image (inverse of :func:`grasp_to_world`).
 

@@ -13,11 +13,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from graspbench.grasp import MAX_WIDTH_PX, Grasp, grasp_to_world
+from graspbench.grasp import MAX_WIDTH_PX, Grasp, lift_grasp
 from graspbench.sim.camera import (
     DEFAULT_IMAGE_SIZE_PX,
     FAR_M,
-    NEAR_M,
     Camera,
     CameraIntrinsics,
     DepthNoise,
@@ -211,21 +210,19 @@ class PlanarGraspEnv(gym.Env):
             and whether a physics blow-up was detected.
         """
         world = self.world
-        k = self.camera.intrinsics
-        col = int(np.clip(round(grasp.u), 0, k.width - 1))
-        row = int(np.clip(round(grasp.v), 0, k.height - 1))
-        depth = float(self._depth[row, col])
+        row, col = self.camera.pixel_index(grasp.u, grasp.v)
         body = int(self._image.segmentation[row, col])
         target = body if body in world.objects else None
         already_removed = len(world.removed)
-        if not NEAR_M < depth < FAR_M:
+        world_grasp = lift_grasp(grasp, self._depth, self.camera)
+        if world_grasp is None:
             # A real sensor's dropout: no point to aim at, so the attempt fails unexecuted.
             attempt = GraspAttempt.without_depth(world.objects[target].name if target else None)
             return attempt, [], False
         attempt = execute_grasp(
             world,
             self._gripper,
-            grasp_to_world(grasp, self.camera, depth),
+            world_grasp,
             approach_axis=self.camera.optical_axis,
             target_body=target,
             config=self.execution,

@@ -13,9 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing
 import platform
-import signal
 import time
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -25,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from graspbench.grasp import Grasp
+from graspbench.parallel import ordered_map
 from graspbench.planners import Observation, load_planner, planner_factory
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
@@ -106,13 +105,10 @@ def unit_seed(seed: int, index: int) -> int:
 _WORKER: dict = {}
 
 
-def _init_worker(protocol: dict, planner_name: str, in_pool: bool = False) -> None:
+def _init_worker(protocol: dict, planner_name: str) -> None:
     """Build the environment and the planner once per worker process."""
     from graspbench.envs.planar_grasp import PlanarGraspEnv
 
-    if in_pool:
-        # Ctrl-C is the driver's to handle: it stops the pool with the rows so far intact.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
     spec = Protocol(**protocol)
     _WORKER["protocol"] = spec
     _WORKER["planner_name"] = planner_name
@@ -339,18 +335,11 @@ def run_protocol(
 
 def _results(protocol: Protocol, planner: str, todo: list[Unit], workers: int):
     """Rows of each unit, in index order, from ``workers`` processes (or this one)."""
-    if workers == 1:
-        _init_worker(protocol.as_dict(), planner)
-        try:
-            for unit in todo:
-                yield run_unit(unit)
-        finally:
-            _WORKER["env"].close()
-        return
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(workers, _init_worker, (protocol.as_dict(), planner, True)) as pool:
-        try:
-            yield from pool.imap(run_unit, todo)
-        except BaseException:
-            pool.terminate()
-            raise
+    return ordered_map(
+        _init_worker,
+        (protocol.as_dict(), planner),
+        run_unit,
+        todo,
+        workers,
+        finalizer=lambda: _WORKER["env"].close(),
+    )

@@ -233,6 +233,18 @@ class Camera:
         v = k.fy * camera_points[..., 1] / depth + k.cy
         return u, v, depth
 
+    def pixel_index(self, u: float, v: float) -> tuple[int, int]:
+        """The (row, col) of the pixel nearest to ``(u, v)`` (px), clipped to the image."""
+        k = self.intrinsics
+        col = int(np.clip(round(u), 0, k.width - 1))
+        row = int(np.clip(round(v), 0, k.height - 1))
+        return row, col
+
+    @staticmethod
+    def reads(depth: float) -> bool:
+        """True if a depth value (m) is a reading: inside (NEAR_M, FAR_M), not a dropout."""
+        return NEAR_M < depth < FAR_M
+
     def metres_per_pixel(self, depth: float) -> float:
         """Size of one pixel (m) on a fronto-parallel plane at ``depth`` (m)."""
         return depth / self.intrinsics.fx

@@ -155,6 +155,7 @@ def execute_grasp(
     approach_axis=(0.0, 0.0, -1.0),
     target_body: int | None = None,
     config: ExecutionConfig | None = None,
+    remove: bool = True,
 ) -> GraspAttempt:
     """Execute one top-down grasp and judge it; a grasped object is removed from the world.
 
@@ -166,6 +167,8 @@ def execute_grasp(
             Only vertical approaches are supported: the gripper is a planar top-down one.
         target_body: Body id of the object the planner aimed at, if known.
         config: Speeds and budgets; defaults to ``ExecutionConfig()``.
+        remove: Remove the grasped object, and objects that fell or left the workspace,
+            from the world. A labeller that restores a saved state afterwards passes False.
 
     Returns:
         The attempt record.
@@ -195,7 +198,7 @@ def execute_grasp(
             world.step()
             touched |= gripper.touching()
     collided = sorted(names.get(body, str(body)) for body in touched if body != target_body)
-    blowup = world.prune()[1]
+    blowup = world.prune(remove)[1]
 
     close_z = float(gripper.tcp_position()[2])
     gripper.start_closing()
@@ -203,7 +206,7 @@ def execute_grasp(
         world.step()
         if gripper.finger_speed() < config.close_still_m_s:
             break
-    blowup |= world.prune()[1]
+    blowup |= world.prune(remove)[1]
 
     lift_from = gripper.tcp_position()
     _straight_line(
@@ -216,7 +219,7 @@ def execute_grasp(
         stop_on_contact=False,
     )
     world.step(config.hold_steps)
-    blowup |= world.prune()[1]
+    blowup |= world.prune(remove)[1]
 
     lifted = {
         body: p.getBasePositionAndOrientation(body)[0][2] - z0
@@ -235,10 +238,10 @@ def execute_grasp(
         *p.getBasePositionAndOrientation(gripper.body_id), *p.getBaseVelocity(gripper.body_id)
     )
 
-    if grasped is not None:
+    if grasped is not None and remove:
         world.remove_object(grasped, "grasped")
     gripper.park()
-    blowup |= world.prune()[1] or gripper_blowup
+    blowup |= world.prune(remove)[1] or gripper_blowup
     return GraspAttempt(
         success=grasped is not None,
         object=names[grasped] if grasped is not None else None,

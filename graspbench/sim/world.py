@@ -196,11 +196,15 @@ class World:
         half = WORKSPACE_SIZE_M / 2
         return abs(position[0]) <= half and abs(position[1]) <= half
 
-    def prune(self) -> tuple[list[RemovedObject], bool]:
+    def prune(self, remove: bool = True) -> tuple[list[RemovedObject], bool]:
         """Remove objects that blew up, fell off the table or left the workspace.
 
+        Args:
+            remove: If False, only report them and leave every body in place (a labeller
+                that restores a saved state needs the same bodies to exist).
+
         Returns:
-            The records of the removed objects, and whether any of them blew up.
+            The records of the (would-be) removed objects, and whether any of them blew up.
         """
         p = self.p
         removed: list[RemovedObject] = []
@@ -208,13 +212,26 @@ class World:
         for body_id in list(self.objects):
             position, orientation = p.getBasePositionAndOrientation(body_id)
             linear, angular = p.getBaseVelocity(body_id)
+            reason = None
             if body_state_is_bad(position, orientation, linear, angular):
-                blowup = True
-                removed.append(self.remove_object(body_id, "blowup"))
+                blowup, reason = True, "blowup"
             elif position[2] < FALL_BELOW_M:
-                removed.append(self.remove_object(body_id, "fell_off_table"))
+                reason = "fell_off_table"
             elif not self.in_workspace(position):
-                removed.append(self.remove_object(body_id, "left_workspace"))
+                reason = "left_workspace"
+            if reason is None:
+                continue
+            if remove:
+                removed.append(self.remove_object(body_id, reason))
+            else:
+                removed.append(
+                    RemovedObject(
+                        name=self.objects[body_id].name,
+                        reason=reason,
+                        position=tuple(float(x) for x in position),
+                        step=self.step_count,
+                    )
+                )
         return removed, blowup
 
     def objects_at_rest(self) -> bool:
