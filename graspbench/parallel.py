@@ -1,4 +1,4 @@
-"""Ordered work over spawned worker processes, shared by the protocol runner and the dataset.
+"""Seeded units of work over spawned worker processes (the protocol runner, the dataset).
 
 Each unit of work is a pure function of its item, so results do not depend on how many
 workers compute them; they are yielded in item order for the driver to write.
@@ -10,6 +10,13 @@ import multiprocessing
 import signal
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
+
+import numpy as np
+
+
+def unit_seed(seed: int, index: int) -> int:
+    """The seed of work unit ``index``: independent streams from one base seed."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
 def _pool_init(initializer: Callable[..., None], initargs: tuple) -> None:

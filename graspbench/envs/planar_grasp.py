@@ -146,6 +146,20 @@ class PlanarGraspEnv(gym.Env):
             raise RuntimeError("the environment has been closed")
         return self._world
 
+    @property
+    def gripper(self) -> Gripper:
+        """The episode's gripper; raises before the first reset."""
+        if self._gripper is None:
+            raise RuntimeError("call reset() before using the gripper")
+        return self._gripper
+
+    @property
+    def segmentation(self) -> np.ndarray:
+        """Object index + 1 per pixel of the last observation (0: table or nothing)."""
+        if self._image is None:
+            raise RuntimeError("call reset() first")
+        return self._object_indices(self._image.segmentation)
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -153,10 +167,15 @@ class PlanarGraspEnv(gym.Env):
 
         Args:
             seed: Seeds the episode generator; the scene is a function of it alone.
-            options: ``{"object": name}`` picks the object of an isolated scene.
+            options: ``{"object": name}`` picks the object of an isolated scene;
+                ``{"num_objects": n}`` overrides the object count of a pile or packed scene
+                for this episode.
         """
         super().reset(seed=seed)
         options = options or {}
+        num_objects = int(options.get("num_objects", self.num_objects))
+        if self.scene != "isolated" and not 1 <= num_objects <= MAX_SCENE_OBJECTS:
+            raise ValueError(f"num_objects must be in [1, {MAX_SCENE_OBJECTS}], got {num_objects}")
         world = self.world
         world.reset()
         self._gripper = Gripper(world.p)
@@ -164,7 +183,7 @@ class PlanarGraspEnv(gym.Env):
             world,
             self.specs,
             self.scene,
-            self.num_objects,
+            num_objects,
             self.np_random,
             settle_steps=self.settle_steps,
             object_name=options.get("object"),

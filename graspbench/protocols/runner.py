@@ -23,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from graspbench.grasp import Grasp
-from graspbench.parallel import ordered_map
+from graspbench.parallel import ordered_map, unit_seed
 from graspbench.planners import Observation, load_planner, planner_factory
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
@@ -93,11 +93,6 @@ def units_of(protocol: Protocol) -> list[Unit]:
     else:
         plan = [None] * protocol.rounds
     return [Unit(i, unit_seed(protocol.seed, i), name) for i, name in enumerate(plan)]
-
-
-def unit_seed(seed: int, index: int) -> int:
-    """The scene seed of unit ``index``: independent streams from one base seed."""
-    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
 # --- worker side --------------------------------------------------------------------------

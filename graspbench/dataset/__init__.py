@@ -1,0 +1,1 @@
+"""Simulated grasp datasets: labelling by execution, generation, storage."""
