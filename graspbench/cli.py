@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from graspbench import __version__
+from graspbench.dataset.storage import DatasetError
 from graspbench.planners import PlannerError
 from graspbench.protocols.compare import ReportError
 from graspbench.protocols.runner import RunError
@@ -93,6 +94,164 @@ def _bench(args: argparse.Namespace) -> int:
     for line in result.lines():
         print(line)
     return 0
+
+
+def _dataset_generate(args: argparse.Namespace) -> int:
+    from graspbench.dataset.generate import DatasetOptions, generate_dataset
+    from graspbench.dataset.storage import info_lines, load_dataset
+
+    options = DatasetOptions(
+        scenes=args.scenes,
+        images=args.images,
+        objects=args.objects,
+        seed=args.seed,
+        image_size=args.image_size,
+        noise=not args.no_noise,
+        max_labels=args.max_labels,
+        attempts=args.attempts,
+        uniform_fraction=args.uniform_fraction,
+        min_objects=args.min_objects,
+        max_objects=args.max_objects,
+        depth_format=args.depth_format,
+        shard_size=args.shard_size,
+        confirm=args.confirm,
+    )
+    try:
+        generate_dataset(options, args.out, args.workers, args.resume, args.overwrite)
+    except KeyboardInterrupt:
+        print(
+            f"graspbench: interrupted; finished shards are in {args.out}; --resume continues",
+            file=sys.stderr,
+        )
+        return 130
+    for line in info_lines(load_dataset(args.out)):
+        print(line)
+    return 0
+
+
+def _dataset_info(args: argparse.Namespace) -> int:
+    from graspbench.dataset.storage import info_lines, load_dataset
+
+    for line in info_lines(load_dataset(args.dir, require_complete=False)):
+        print(line)
+    return 0
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is not in [0, 1]")
+    return value
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    if args.action == "info":
+        if args.dir is None:
+            raise DatasetError("dataset info needs the dataset folder: graspbench dataset info DIR")
+        return _dataset_info(args)
+    if args.dir is not None:
+        raise DatasetError(f"unexpected argument '{args.dir}'; the folder is given with --out")
+    if args.out is None:
+        raise DatasetError("dataset generation needs --out DIR")
+    return _dataset_generate(args)
+
+
+def _add_dataset(commands) -> None:
+    from graspbench.dataset.generate import DEFAULT_SHARD_SIZE, SCENE_TYPES, DatasetOptions
+    from graspbench.dataset.storage import DEPTH_FORMATS
+
+    defaults = DatasetOptions()
+    dataset = commands.add_parser(
+        "dataset",
+        help="generate depth images with physically labelled grasps, or describe a dataset",
+        description="Generate a dataset (graspbench dataset --scenes isolated --images N "
+        "--out DIR) or describe one (graspbench dataset info DIR).",
+    )
+    dataset.add_argument("action", nargs="?", choices=("info",), help="describe DIR instead")
+    dataset.add_argument("dir", nargs="?", type=Path, metavar="DIR", help="dataset folder (info)")
+    dataset.add_argument(
+        "--scenes",
+        choices=tuple(SCENE_TYPES),
+        default=defaults.scenes,
+        help="one object per image, or a pile of objects (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--images", type=_positive(1), default=defaults.images, help="images (default: %(default)s)"
+    )
+    dataset.add_argument(
+        "--objects",
+        default=defaults.objects,
+        metavar="SET|DIR",
+        help="object set or folder (default: %(default)s, disjoint from the benchmark sets)",
+    )
+    dataset.add_argument(
+        "--seed", type=_positive(0), default=defaults.seed, help="base seed (default: 0)"
+    )
+    dataset.add_argument(
+        "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
+    )
+    dataset.add_argument("--out", type=Path, help="dataset folder to write")
+    dataset.add_argument(
+        "--image-size",
+        type=_positive(8),
+        default=defaults.image_size,
+        help="square depth image side in pixels (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--max-labels",
+        type=_positive(1),
+        default=defaults.max_labels,
+        help="stop labelling an image after this many successes (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--attempts",
+        type=_positive(1),
+        default=defaults.attempts,
+        help="candidates tried per image at most (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--uniform-fraction",
+        type=_fraction,
+        default=defaults.uniform_fraction,
+        help="share of candidates drawn uniformly over the image (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--min-objects",
+        type=_positive(1),
+        default=defaults.min_objects,
+        help="clutter: fewest objects per scene (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--max-objects",
+        type=_positive(1),
+        default=defaults.max_objects,
+        help="clutter: most objects per scene (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--depth-format",
+        choices=DEPTH_FORMATS,
+        default=defaults.depth_format,
+        help="stored depth: float16 metres or uint16 millimetres (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--shard-size",
+        type=_positive(1),
+        default=DEFAULT_SHARD_SIZE,
+        help="images per shard file (default: %(default)s)",
+    )
+    dataset.add_argument("--no-noise", action="store_true", help="store noise-free depth images")
+    dataset.add_argument(
+        "--confirm",
+        action="store_true",
+        help="keep only labels that also succeed under the full benchmark execution (~3x slower)",
+    )
+    again = dataset.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue an interrupted dataset")
+    again.add_argument("--overwrite", action="store_true", help="replace a dataset in --out")
+    dataset.set_defaults(handler=_dataset)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -183,6 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.set_defaults(handler=_compare)
 
+    _add_dataset(commands)
+
     objects = commands.add_parser("objects", help="list, check or build object sets")
     actions = objects.add_subparsers(
         dest="action", required=True, metavar="ACTION", parser_class=_Parser
@@ -218,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         ProtocolError,
         RunError,
         ReportError,
+        DatasetError,
     ) as exc:
         if args.debug:
             raise

@@ -164,6 +164,19 @@ def reset_options(options: DatasetOptions, index: int) -> dict:
     return {"num_objects": clutter_count(options, index)}
 
 
+def rebuild(env, scene: dict) -> tuple[dict, dict]:
+    """Rebuild a stored image's scene in ``env`` (made by :func:`make_env` with the options).
+
+    Args:
+        env: The dataset's environment.
+        scene: The image's scene record (``GraspData.scene(i)``).
+
+    Returns:
+        The observation (float32 depth, as labelled) and the reset info.
+    """
+    return env.reset(seed=int(scene["seed"]), options=scene["reset_options"])
+
+
 # --- worker side --------------------------------------------------------------------------
 
 _WORKER: dict = {}

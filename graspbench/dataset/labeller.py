@@ -256,6 +256,16 @@ def uniform_candidates(
     ]
 
 
+def stored_form(grasp: Grasp) -> Grasp:
+    """The grasp rounded to float32, as a dataset stores it.
+
+    Candidates are executed in this form, so a stored label is exactly the grasp that
+    succeeded: borderline grasps can flip under a change of 1e-7 rad.
+    """
+    values = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+    return Grasp(*(float(x) for x in values))
+
+
 def draw_candidates(
     depth: np.ndarray, camera: Camera, rng: np.random.Generator, config: LabelConfig
 ) -> list[Candidate]:
@@ -266,7 +276,9 @@ def draw_candidates(
     # Where the depth sampler finds too little (tiny or no objects), uniform draws fill in.
     n_uniform = config.attempts - len(sampled)
     uniform = uniform_candidates(camera, rng, n_uniform, table_depth)
-    candidates = [Candidate(g, False) for g in sampled] + [Candidate(g, True) for g in uniform]
+    candidates = [Candidate(stored_form(g), False) for g in sampled] + [
+        Candidate(stored_form(g), True) for g in uniform
+    ]
     order = rng.permutation(len(candidates))
     return [candidates[i] for i in order]
 

@@ -1,0 +1,1 @@
+"""Learning: grasp-map networks, the paper's losses, datasets for training, training loops."""
