@@ -8,6 +8,14 @@ from pathlib import Path
 
 from graspbench import __version__
 from graspbench.dataset.storage import DatasetError
+from graspbench.learning.config import (
+    ARCHITECTURES,
+    LOSSES,
+    SAM_PLACEMENTS,
+    CheckpointError,
+    TrainArgs,
+    TrainingError,
+)
 from graspbench.planners import PlannerError
 from graspbench.protocols.compare import ReportError
 from graspbench.protocols.runner import RunError
@@ -51,7 +59,13 @@ def _run(args: argparse.Namespace) -> int:
     out = args.out or Path(DEFAULT_RUNS) / f"{_safe(protocol.name)}-{_safe(args.planner)}"
     try:
         summary = run_protocol(
-            protocol, args.planner, out, args.workers, args.resume, args.overwrite
+            protocol,
+            args.planner,
+            out,
+            args.workers,
+            args.resume,
+            args.overwrite,
+            planner_options=_planner_options(args),
         )
     except KeyboardInterrupt:
         print(
@@ -62,6 +76,212 @@ def _run(args: argparse.Namespace) -> int:
     print(summary.read_text(), end="")
     print(f"tables written to {out}")
     return 0
+
+
+def _planner_options(args: argparse.Namespace) -> dict:
+    options: dict = {}
+    if getattr(args, "model", None) is not None:
+        options["model"] = str(args.model)
+    if getattr(args, "selection", None) is not None:
+        options["selection"] = args.selection
+    return options
+
+
+def _train(args: argparse.Namespace) -> int:
+    from graspbench.learning.train import log_path, train
+
+    result = train(
+        TrainArgs(
+            data=args.data,
+            out=args.out,
+            arch=args.arch,
+            loss=args.loss,
+            labels_per_image=args.labels_per_image,
+            epochs=args.epochs,
+            seed=args.seed,
+            sam=args.sam,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            images=args.images,
+            val_images=args.val_images,
+            augment=not args.no_augment,
+            threads=args.threads,
+        )
+    )
+    meta = result.meta
+    metrics = meta["metrics"]
+    print(
+        f"best epoch {metrics['epoch']}: val Top-1 {metrics['val_top1']:.3f}, "
+        f"Top-5 {metrics['val_top5']:.3f} on {metrics['val_images']} images; "
+        f"{meta['total_seconds']:.0f} s in all"
+    )
+    print(f"checkpoint {args.out}, epoch log {log_path(args.out)}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from graspbench.learning.checkpoint import load_checkpoint
+    from graspbench.learning.data import GraspDataset
+    from graspbench.learning.evaluate import physical_scores, top_k
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    model, meta = load_checkpoint(args.model)
+    val = GraspDataset(args.data, "val" if not args.all else "all", labels_per_image=None)
+    if args.images is not None:
+        val.indices = val.indices[: args.images]
+    scores = top_k(model, meta["q_activation"], val)
+    print(f"Top-1 {scores.top1:.3f}, Top-5 {scores.top5:.3f} over {scores.images} images")
+    if args.physical > 0:
+        phys = physical_scores(
+            model, meta["q_activation"], val, samples=args.samples, images=args.physical
+        )
+        print(
+            f"physical: accuracy {phys.accuracy:.3f}, recall {phys.recall:.3f}, precision "
+            f"{phys.precision:.3f} over {phys.grasps} executed grasps on {phys.images} images "
+            f"({phys.successes} succeeded)"
+        )
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from graspbench.visualize import show
+
+    grasps = show(
+        args.planner,
+        args.objects,
+        args.seed,
+        args.out,
+        scene=args.scene,
+        num_objects=args.num_objects,
+        image_size=args.image_size,
+        planner_options=_planner_options(args),
+    )
+    for rank, grasp in enumerate(grasps[:5], start=1):
+        print(
+            f"{rank}: u {grasp.u:.1f} px, v {grasp.v:.1f} px, phi {grasp.angle:.3f} rad, "
+            f"w {grasp.width:.1f} px, q {grasp.quality:.3f}"
+        )
+    print(f"picture written to {args.out}")
+    return 0
+
+
+def _add_learning(commands) -> None:
+    defaults = TrainArgs(data=Path("."), out=Path("."))
+    train = commands.add_parser("train", help="train a grasp network on a dataset")
+    train.add_argument(
+        "--arch",
+        choices=ARCHITECTURES,
+        default=defaults.arch,
+        help="network (default: %(default)s, the paper's FCN)",
+    )
+    train.add_argument(
+        "--loss", choices=LOSSES, default=defaults.loss, help="training loss (default: %(default)s)"
+    )
+    train.add_argument("--data", type=Path, required=True, help="dataset folder")
+    train.add_argument(
+        "--labels-per-image",
+        type=_positive(1),
+        default=defaults.labels_per_image,
+        help="K labels per training image, chosen once (default: %(default)s)",
+    )
+    train.add_argument(
+        "--epochs", type=_positive(1), default=20, help="epochs (default: %(default)s)"
+    )
+    train.add_argument(
+        "--seed",
+        type=_positive(0),
+        default=defaults.seed,
+        help="seed of initialisation, shuffling, label choice (default: 0)",
+    )
+    train.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
+    train.add_argument(
+        "--sam",
+        choices=SAM_PLACEMENTS,
+        default=defaults.sam,
+        help="FCN: SAM blocks on these layers (default: %(default)s)",
+    )
+    train.add_argument(
+        "--batch-size",
+        type=_positive(1),
+        default=defaults.batch_size,
+        help="images per step (default: %(default)s)",
+    )
+    train.add_argument(
+        "--lr", type=float, default=defaults.lr, help="Adam learning rate (default: %(default)s)"
+    )
+    train.add_argument(
+        "--images", type=_positive(1), help="train on only the first N training images"
+    )
+    train.add_argument(
+        "--val-images",
+        type=_positive(1),
+        help="validate on at most N images per epoch (default: all)",
+    )
+    train.add_argument("--no-augment", action="store_true", help="no random rotation and zoom")
+    train.add_argument("--threads", type=_positive(1), help="torch CPU threads")
+    train.set_defaults(handler=_train)
+
+    evaluate = commands.add_parser(
+        "evaluate", help="offline Top-1/Top-5 and physical accuracy/recall of a checkpoint"
+    )
+    evaluate.add_argument("--model", type=Path, required=True, help="checkpoint path")
+    evaluate.add_argument("--data", type=Path, required=True, help="dataset folder")
+    evaluate.add_argument(
+        "--images", type=_positive(1), help="use only the first N validation images"
+    )
+    evaluate.add_argument(
+        "--all", action="store_true", help="evaluate on every image, not only the validation split"
+    )
+    evaluate.add_argument(
+        "--physical",
+        type=_positive(0),
+        default=100,
+        help="images whose sampled grasps are executed (default: %(default)s; 0 skips)",
+    )
+    evaluate.add_argument(
+        "--samples",
+        type=_positive(1),
+        default=100,
+        help="uniformly sampled grasps executed per image (default: 100)",
+    )
+    evaluate.add_argument("--threads", type=_positive(1), help="torch CPU threads")
+    evaluate.set_defaults(handler=_evaluate)
+
+    show = commands.add_parser(
+        "show", help="draw a scene's depth, the planner's Q map and its five best grasps"
+    )
+    show.add_argument("--planner", required=True, help="planner name or package.module:Class")
+    show.add_argument(
+        "--objects",
+        default="household",
+        metavar="SET|DIR",
+        help="object set or folder (default: %(default)s)",
+    )
+    show.add_argument("--seed", type=_positive(0), default=0, help="scene seed (default: 0)")
+    show.add_argument(
+        "--scene",
+        choices=("isolated", "pile", "packed"),
+        default="isolated",
+        help="scene type (default: %(default)s)",
+    )
+    show.add_argument(
+        "--num-objects",
+        type=_positive(1),
+        default=1,
+        help="objects in a pile or packed scene (default: 1)",
+    )
+    show.add_argument("--image-size", type=_positive(8), help="camera image side (px)")
+    show.add_argument("--model", type=Path, help="checkpoint of a learned planner")
+    show.add_argument(
+        "--selection",
+        choices=("peak", "sample"),
+        help="learned planners: peak of Q (default) or sampling by Q",
+    )
+    show.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    show.set_defaults(handler=_show)
 
 
 def _safe(name: str) -> str:
@@ -320,6 +540,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
     )
     run.add_argument("--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/...)")
+    run.add_argument("--model", type=Path, help="checkpoint for a learned planner (mlgsl, ggcnn2)")
+    run.add_argument(
+        "--selection",
+        choices=("peak", "sample"),
+        help="learned planners: the peak of Q (default) or a pixel sampled in proportion to Q",
+    )
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue an interrupted run")
     again.add_argument("--overwrite", action="store_true", help="replace a run in --out")
@@ -343,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.set_defaults(handler=_compare)
 
     _add_dataset(commands)
+    _add_learning(commands)
 
     objects = commands.add_parser("objects", help="list, check or build object sets")
     actions = objects.add_subparsers(
@@ -380,6 +607,8 @@ def main(argv: list[str] | None = None) -> int:
         RunError,
         ReportError,
         DatasetError,
+        CheckpointError,
+        TrainingError,
     ) as exc:
         if args.debug:
             raise

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import SMALL_IMAGE_PX
+from conftest import ISOLATED, SMALL_IMAGE_PX
 
 from graspbench.dataset.generate import (
     DatasetOptions,
@@ -31,24 +31,12 @@ from graspbench.grasp import Grasp, lift_grasp
 from graspbench.learning.augment import Transform, transform_image, transform_labels
 from graspbench.learning.data import GraspDataset, choose_labels, split_indices
 
-ISOLATED = DatasetOptions(
-    scenes="isolated",
-    images=4,
-    objects="primitives",
-    seed=3,
-    image_size=SMALL_IMAGE_PX,
-    attempts=24,
-    max_labels=12,
-    shard_size=2,
-)
 CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=2)
 
 
-@pytest.fixture(scope="module")
-def isolated(tmp_path_factory):
-    out = tmp_path_factory.mktemp("isolated")
-    generate_dataset(ISOLATED, out, workers=1, progress=False)
-    return out
+@pytest.fixture
+def isolated(small_dataset):
+    return small_dataset
 
 
 @pytest.fixture(scope="module")

@@ -405,54 +405,71 @@ class Labeller:
         )
         return ok, attempt.steps
 
+    def attempt(
+        self, grasp: Grasp, config: LabelConfig | None = None, stats: LabelStats | None = None
+    ) -> bool:
+        """Try one grasp from the saved state exactly as labelling does; True if it is a label.
+
+        The grasp must be centred on an object, reach it without touching anything on the
+        way down (the descent sweep), and lift it in the screen (and, with
+        ``config.confirm``, in the full execution). The scene is restored afterwards.
+
+        Args:
+            grasp: The image-space grasp.
+            config: Labelling settings (defaults: ``LabelConfig()``).
+            stats: Counts and timings to add this attempt to.
+        """
+        config = config or LabelConfig()
+        stats = stats if stats is not None else LabelStats()
+        clock = time.perf_counter
+        world_grasp = lift_grasp(grasp, self.depth, self.camera)
+        target = self.target_of(grasp)
+        if world_grasp is None:
+            stats.no_depth += 1
+            return False
+        if target is None:
+            # The label's centre must lie on the object it lifts (the paper's labels do).
+            stats.off_object += 1
+            return False
+        start = clock()
+        clear = self.sweep_is_clear(world_grasp)
+        stats.seconds["sweep"] += clock() - start
+        if not clear:
+            stats.swept_out += 1
+            self.gripper.park()
+            return False
+        start = clock()
+        stats.screened += 1
+        held, steps = self.screen(world_grasp, target)
+        stats.steps += steps
+        self.restore()
+        stats.seconds["screen"] += clock() - start
+        if not held:
+            return False
+        stats.passed += 1
+        if not config.confirm:
+            return True
+        start = clock()
+        stats.confirmed += 1
+        ok, steps = self.confirm(world_grasp, target, config.collision_free)
+        stats.steps += steps
+        self.restore()
+        stats.seconds["confirm"] += clock() - start
+        return ok
+
     def label(
         self, candidates: list[Candidate], config: LabelConfig
     ) -> tuple[list[Grasp], LabelStats]:
         """Try candidates in order until ``config.max_labels`` successes; the labels and costs."""
         stats = LabelStats()
         labels: list[Grasp] = []
-        clock = time.perf_counter
         for candidate in candidates:
             if len(labels) >= config.max_labels:
                 break
             stats.attempts += 1
             stats.uniform_attempts += candidate.uniform
-            grasp = candidate.grasp
-            world_grasp = lift_grasp(grasp, self.depth, self.camera)
-            target = self.target_of(grasp)
-            if world_grasp is None:
-                stats.no_depth += 1
-                continue
-            if target is None:
-                # The label's centre must lie on the object it lifts (the paper's labels do).
-                stats.off_object += 1
-                continue
-            start = clock()
-            clear = self.sweep_is_clear(world_grasp)
-            stats.seconds["sweep"] += clock() - start
-            if not clear:
-                stats.swept_out += 1
-                self.gripper.park()
-                continue
-            start = clock()
-            stats.screened += 1
-            held, steps = self.screen(world_grasp, target)
-            stats.steps += steps
-            self.restore()
-            stats.seconds["screen"] += clock() - start
-            if not held:
-                continue
-            stats.passed += 1
-            ok = True
-            if config.confirm:
-                start = clock()
-                stats.confirmed += 1
-                ok, steps = self.confirm(world_grasp, target, config.collision_free)
-                stats.steps += steps
-                self.restore()
-                stats.seconds["confirm"] += clock() - start
-            if ok:
-                labels.append(grasp)
+            if self.attempt(candidate.grasp, config, stats):
+                labels.append(candidate.grasp)
                 stats.labels += 1
                 stats.uniform_labels += candidate.uniform
         self.gripper.park()

@@ -16,10 +16,9 @@ from torch.utils.data import Dataset
 
 from graspbench.dataset.storage import DatasetError, GraspData, load_dataset
 from graspbench.learning.augment import augment
+from graspbench.learning.config import DEFAULT_VAL_FRACTION
 
 SPLITS = ("train", "val", "all")
-DEFAULT_VAL_FRACTION = 0.1
-"""Share of the images, the last ones by index, held out for validation."""
 LABEL_CHOICE_STREAM = 11
 """Spawn key of the generator that picks an image's K training labels."""
 AUGMENT_STREAM = 12

@@ -58,9 +58,15 @@ class Planner(Protocol):
 
 
 def _builtin() -> dict[str, Callable[[], Planner]]:
+    from graspbench.planners.learned import GGCNN2Planner, LearnedPlanner, MLGSLPlanner
     from graspbench.planners.random_planner import RandomPlanner
 
-    return {"random": RandomPlanner}
+    return {
+        "random": RandomPlanner,
+        "mlgsl": MLGSLPlanner,
+        "ggcnn2": GGCNN2Planner,
+        "learned": LearnedPlanner,
+    }
 
 
 def planner_names() -> list[str]:
@@ -103,15 +109,26 @@ def _import(find: Callable[[], object], name: str) -> Callable[[], Planner]:
     return factory
 
 
-def load_planner(name: str) -> Planner:
+def load_planner(name: str, options: dict | None = None) -> Planner:
     """Build a planner by name (see :func:`planner_factory`).
+
+    Args:
+        name: Registry name, entry-point name or ``package.module:ClassName``.
+        options: Keyword arguments of the planner's constructor (e.g. ``model`` for the
+            learned planners).
 
     Raises:
         PlannerError: If the name is unknown, or the planner cannot be imported or built.
     """
     factory = planner_factory(name)
     try:
-        planner = factory()
+        planner = factory(**(options or {}))
+    except TypeError as exc:
+        if options and "argument" in str(exc):
+            raise PlannerError(
+                f"planner '{name}' does not take the options {', '.join(sorted(options))}"
+            ) from None
+        raise PlannerError(f"planner '{name}' could not be built: TypeError: {exc}") from None
     except Exception as exc:
         raise PlannerError(
             f"planner '{name}' could not be built: {type(exc).__name__}: {exc}"

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from graspbench.grasp import Grasp
 from graspbench.parallel import ordered_map, unit_seed
-from graspbench.planners import Observation, load_planner, planner_factory
+from graspbench.planners import Observation, load_planner
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
 from graspbench.sim.objectsets import object_set
@@ -100,14 +100,14 @@ def units_of(protocol: Protocol) -> list[Unit]:
 _WORKER: dict = {}
 
 
-def _init_worker(protocol: dict, planner_name: str) -> None:
+def _init_worker(protocol: dict, planner_name: str, planner_options: dict | None = None) -> None:
     """Build the environment and the planner once per worker process."""
     from graspbench.envs.planar_grasp import PlanarGraspEnv
 
     spec = Protocol(**protocol)
     _WORKER["protocol"] = spec
     _WORKER["planner_name"] = planner_name
-    _WORKER["planner"] = load_planner(planner_name)
+    _WORKER["planner"] = load_planner(planner_name, planner_options)
     _WORKER["env"] = PlanarGraspEnv(
         objects=spec.objects,
         scene=spec.scene,
@@ -207,11 +207,12 @@ def _format(value) -> str:
     return str(value)
 
 
-def config_of(protocol: Protocol, planner: str) -> dict:
-    """What ``config.json`` records: the resolved protocol, planner and versions."""
+def config_of(protocol: Protocol, planner: str, planner_options: dict | None = None) -> dict:
+    """What ``config.json`` records: the resolved protocol, planner (options) and versions."""
     return {
         "protocol": protocol.as_dict(),
         "planner": planner,
+        "planner_options": planner_options or {},
         "versions": {
             "graspbench": version("graspbench"),
             "pybullet": version("pybullet"),
@@ -262,6 +263,7 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
         if (
             stored.get("protocol") != config["protocol"]
             or stored.get("planner") != config["planner"]
+            or stored.get("planner_options", {}) != config["planner_options"]
         ):
             raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
         rows = _completed_rows(trials)
@@ -285,6 +287,7 @@ def run_protocol(
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    planner_options: dict | None = None,
 ) -> Path:
     """Run every unit of ``protocol`` with ``planner`` and write the tables into ``out``.
 
@@ -296,15 +299,18 @@ def run_protocol(
         resume: Continue a run in ``out``, skipping finished units.
         overwrite: Replace a run in ``out``.
         progress: Show a progress bar.
+        planner_options: Keyword arguments of the planner (e.g. ``{"model": path}``),
+            recorded in ``config.json``.
 
     Returns:
         The path of ``summary.csv``.
     """
-    # Fail fast, before any file is written: an unknown planner or a bad object set.
-    planner_factory(planner)
+    # Fail fast, before any file is written: an unknown or unbuildable planner (a missing
+    # or corrupt checkpoint), or a bad object set.
+    load_planner(planner, planner_options)
     object_set(protocol.objects)
     units = units_of(protocol)
-    done = prepare_output(out, config_of(protocol, planner), resume, overwrite)
+    done = prepare_output(out, config_of(protocol, planner, planner_options), resume, overwrite)
     todo = [unit for unit in units if unit.index not in done]
     trials = out / TRIALS
     new_file = not trials.exists()
@@ -320,7 +326,7 @@ def run_protocol(
             disable=None if progress else True,
             desc=f"{protocol.name} / {planner}",
         )
-        for rows in _results(protocol, planner, todo, workers):
+        for rows in _results(protocol, planner, todo, workers, planner_options):
             writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
             handle.flush()
             bar.update(1)
@@ -328,11 +334,17 @@ def run_protocol(
     return write_tables(out)
 
 
-def _results(protocol: Protocol, planner: str, todo: list[Unit], workers: int):
+def _results(
+    protocol: Protocol,
+    planner: str,
+    todo: list[Unit],
+    workers: int,
+    planner_options: dict | None = None,
+):
     """Rows of each unit, in index order, from ``workers`` processes (or this one)."""
     return ordered_map(
         _init_worker,
-        (protocol.as_dict(), planner),
+        (protocol.as_dict(), planner, planner_options),
         run_unit,
         todo,
         workers,

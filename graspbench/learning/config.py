@@ -1,0 +1,76 @@
+"""Settings, names and errors of the learning stage, importable without torch (the CLI)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+ARCHITECTURES = ("fcn", "ggcnn2")
+SAM_PLACEMENTS = ("none", "down", "up", "all")
+"""Where the FCN has spatial attention blocks (the paper's ablation)."""
+LOSSES = ("mlgsl", "imgmse", "pixmse", "mlgsl_log")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be read or does not fit (the message names the file)."""
+
+
+class TrainingError(ValueError):
+    """Training that cannot start or that diverged (non-finite loss)."""
+
+
+DEFAULT_VAL_FRACTION = 0.1
+"""Share of the images, the last ones by index, held out for validation."""
+
+
+@dataclass(frozen=True)
+class TrainArgs:
+    """Settings of one training run.
+
+    Attributes:
+        data: Dataset folder.
+        out: Checkpoint path; the epoch log goes beside it as ``<stem>.csv``.
+        arch: ``fcn`` (the paper's network) or ``ggcnn2``.
+        loss: ``mlgsl``, ``imgmse``, ``pixmse`` or ``mlgsl_log``.
+        labels_per_image: K labels per training image, chosen once (None: all).
+        epochs: Passes over the training images.
+        seed: Seeds initialisation, shuffling, the K-label choice and augmentation.
+        sam: SAM block placement of the FCN.
+        batch_size: Images per step.
+        lr: Adam learning rate.
+        images: Train on only the first this many training images.
+        val_fraction: Share of the dataset (its last images) used for validation.
+        val_images: Validate on at most this many of them each epoch (None: all).
+        augment: Apply the random rotation and zoom.
+        threads: Torch CPU threads (None: torch's default).
+    """
+
+    data: Path
+    out: Path
+    arch: str = "fcn"
+    loss: str = "mlgsl"
+    labels_per_image: int | None = 2
+    epochs: int = 20
+    seed: int = 0
+    sam: str = "none"
+    batch_size: int = 16
+    lr: float = 1e-3
+    images: int | None = None
+    val_fraction: float = DEFAULT_VAL_FRACTION
+    val_images: int | None = None
+    augment: bool = True
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.arch not in ARCHITECTURES:
+            raise TrainingError(
+                f"unknown architecture '{self.arch}': valid are {', '.join(ARCHITECTURES)}"
+            )
+        if self.loss not in LOSSES:
+            raise TrainingError(f"unknown loss '{self.loss}': valid are {', '.join(LOSSES)}")
+        if self.sam not in SAM_PLACEMENTS:
+            raise TrainingError(f"unknown SAM placement '{self.sam}'")
+        if self.arch == "ggcnn2" and self.sam != "none":
+            raise TrainingError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
+        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
+            raise TrainingError("epochs and batch size must be at least 1, lr positive")

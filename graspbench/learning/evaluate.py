@@ -1,0 +1,159 @@
+"""Offline evaluation of a grasp network on a dataset's validation images.
+
+- Top-1 / Top-5 (the paper's metric): a predicted grasp is correct if some label of the
+  image has IoU >= 25 % with it and an angle within 30 degrees; Top-1 scores the best
+  grasp, Top-5 counts the image if any of its five best grasps is correct. All labels of
+  each image are used.
+- Physical accuracy and recall (beyond the paper, which used a learned discriminator): per
+  image, grasps at pixels drawn uniformly over the image with the network's predicted
+  angle, width and quality are executed in the rebuilt scene exactly as labels were
+  (:class:`graspbench.dataset.labeller.Labeller`); a prediction is positive at q >= 0.5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from graspbench.grasp import Grasp, grasps_match
+from graspbench.learning.checkpoint import forward_maps
+from graspbench.learning.data import GraspDataset
+from graspbench.learning.models import WIDTH_SCALE_PX, quality
+from graspbench.planners.selection import TOP_GRASPS, GraspMaps, select_grasps
+
+EVAL_BATCH = 32
+PHYSICAL_SAMPLES = 100
+"""Uniformly drawn grasps executed per validation image (the paper's 100)."""
+POSITIVE_QUALITY = 0.5
+"""A predicted quality at or above this is a predicted success."""
+PHYSICAL_STREAM = 21
+"""Spawn key of the generator that draws the uniform pixels of an image."""
+
+
+@dataclass(frozen=True)
+class TopK:
+    """Top-1 and Top-5 rates (fractions) over ``images`` validation images."""
+
+    top1: float
+    top5: float
+    images: int
+
+
+@dataclass(frozen=True)
+class Physical:
+    """Physical agreement of predicted quality with executed outcomes.
+
+    Attributes:
+        accuracy: Share of sampled grasps whose prediction (q >= 0.5) matched the outcome.
+        recall: Share of the successful sampled grasps that were predicted positive.
+        precision: Share of the predicted positives that succeeded.
+        grasps: Sampled grasps executed.
+        successes: How many of them succeeded.
+        images: Validation images used.
+    """
+
+    accuracy: float
+    recall: float
+    precision: float
+    grasps: int
+    successes: int
+    images: int
+
+
+def predicted_maps(model: nn.Module, q_activation: str, depth: torch.Tensor) -> list[GraspMaps]:
+    """Smoothed maps for a batch of depth images (B, 1, H, W), metres."""
+    with torch.inference_mode():
+        maps = forward_maps(model, depth)
+        q = quality(maps["q"], q_activation).numpy()
+        cos, sin = maps["cos"].numpy(), maps["sin"].numpy()
+        width = maps["width"].numpy() * WIDTH_SCALE_PX
+    return [
+        GraspMaps.from_network(q[i, 0], cos[i, 0], sin[i, 0], width[i, 0]) for i in range(len(q))
+    ]
+
+
+def _label_grasps(labels: np.ndarray) -> list[Grasp]:
+    return [Grasp(float(u), float(v), float(phi), float(w)) for u, v, phi, w in labels]
+
+
+def top_k(model: nn.Module, q_activation: str, dataset: GraspDataset) -> TopK:
+    """Top-1 and Top-5 over a dataset (use the validation split; all labels are compared)."""
+    hits1 = hits5 = 0
+    model.eval()
+    for start in range(0, len(dataset), EVAL_BATCH):
+        items = [dataset[i] for i in range(start, min(start + EVAL_BATCH, len(dataset)))]
+        depth = torch.stack([item["depth"] for item in items])
+        for item, maps in zip(items, predicted_maps(model, q_activation, depth), strict=True):
+            labels = _label_grasps(dataset.data.labels(int(item["index"])))
+            grasps = select_grasps(maps, TOP_GRASPS)
+            correct = [any(grasps_match(g, label) for label in labels) for g in grasps]
+            hits1 += bool(correct[0])
+            hits5 += any(correct)
+    n = len(dataset)
+    return TopK(top1=hits1 / n, top5=hits5 / n, images=n)
+
+
+def physical_scores(
+    model: nn.Module,
+    q_activation: str,
+    dataset: GraspDataset,
+    samples: int = PHYSICAL_SAMPLES,
+    seed: int = 0,
+    images: int | None = None,
+) -> Physical:
+    """Execute uniformly sampled predicted grasps in each rebuilt scene (see module doc).
+
+    Args:
+        model: The network.
+        q_activation: Its quality activation.
+        dataset: The validation images (their scenes are rebuilt from the stored seeds).
+        samples: Grasps per image.
+        seed: Seeds the uniform pixel draws (with each image's index).
+        images: Use only the first this many images.
+    """
+    from graspbench.dataset.generate import DatasetOptions, make_env, rebuild
+    from graspbench.dataset.labeller import Labeller
+
+    options = DatasetOptions.from_dict(dataset.data.options)
+    env = make_env(options)
+    predicted: list[bool] = []
+    actual: list[bool] = []
+    n_images = len(dataset) if images is None else min(images, len(dataset))
+    try:
+        for item_index in range(n_images):
+            index = int(dataset.indices[item_index])
+            obs, _ = rebuild(env, dataset.data.scene(index))
+            depth = torch.from_numpy(obs["depth"])[None, None]
+            maps = predicted_maps(model, q_activation, depth)[0]
+            rng = np.random.default_rng(np.random.SeedSequence([seed, index, PHYSICAL_STREAM]))
+            height, width = obs["depth"].shape
+            rows = rng.integers(0, height, size=samples)
+            cols = rng.integers(0, width, size=samples)
+            labeller = Labeller(
+                env.world,
+                env.gripper,
+                env.camera,
+                obs["depth"],
+                obs["segmentation"],
+                env.execution,
+            )
+            for row, col in zip(rows, cols, strict=True):
+                grasp = maps.grasp_at(int(row), int(col))
+                predicted.append(grasp.quality >= POSITIVE_QUALITY)
+                actual.append(labeller.attempt(grasp))
+            labeller.release()
+    finally:
+        env.close()
+    p, a = np.array(predicted), np.array(actual)
+    tp = int((p & a).sum())
+    return Physical(
+        accuracy=float((p == a).mean()),
+        recall=tp / max(int(a.sum()), 1),
+        precision=tp / max(int(p.sum()), 1),
+        grasps=len(a),
+        successes=int(a.sum()),
+        images=n_images,
+    )

@@ -1,0 +1,83 @@
+"""Planners backed by a trained grasp network: ``mlgsl`` and ``ggcnn2``.
+
+The network predicts dense maps from the depth image; grasps are the peaks of the
+smoothed quality map (local-maximum suppression), best first, or with
+``selection="sample"`` pixels drawn in proportion to Q (the paper's sampling model).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from graspbench.grasp import Grasp
+from graspbench.planners import Observation
+from graspbench.planners.selection import SELECTIONS, TOP_GRASPS, select_grasps
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+"""The shipped checkpoints (the repository's ``models/``)."""
+DEFAULT_CHECKPOINTS = {"mlgsl": "mlgsl.pt", "ggcnn2": "ggcnn2.pt"}
+
+
+class LearnedPlanner:
+    """A planner that runs a grasp-network checkpoint.
+
+    Args:
+        model: Checkpoint path (default: the shipped checkpoint of this planner's name).
+        selection: ``peak`` (default) or ``sample``.
+        top: Grasps returned, best first.
+        threads: Torch CPU threads (None: torch's default).
+    """
+
+    name = "learned"
+    default_checkpoint: str | None = None
+
+    def __init__(
+        self,
+        model: str | Path | None = None,
+        selection: str = "peak",
+        top: int = TOP_GRASPS,
+        threads: int | None = None,
+    ) -> None:
+        import torch
+
+        from graspbench.learning.checkpoint import load_checkpoint
+
+        if selection not in SELECTIONS:
+            raise ValueError(f"unknown selection '{selection}': valid are {', '.join(SELECTIONS)}")
+        if model is None:
+            if self.default_checkpoint is None:
+                raise ValueError("a learned planner needs model=PATH (--model)")
+            model = MODELS_DIR / self.default_checkpoint
+        if threads:
+            torch.set_num_threads(threads)
+        self.path = Path(model)
+        self.model, self.meta = load_checkpoint(self.path)
+        self.selection = selection
+        self.top = top
+
+    def maps(self, depth: np.ndarray):
+        """The smoothed grasp maps of a depth image (H, W), metres (see ``GraspMaps``)."""
+        from graspbench.learning.checkpoint import predict
+
+        return predict(self.model, self.meta, depth)
+
+    def plan(self, observation: Observation, rng: np.random.Generator) -> list[Grasp]:
+        """The best grasps of the observation's depth image, best first."""
+        maps = self.maps(observation.depth)
+        return select_grasps(maps, self.top, self.selection, rng)
+
+
+class MLGSLPlanner(LearnedPlanner):
+    """The paper's FCN trained with MLGSL on 2 labels per image (``models/mlgsl.pt``)."""
+
+    name = "mlgsl"
+    default_checkpoint = DEFAULT_CHECKPOINTS["mlgsl"]
+
+
+class GGCNN2Planner(LearnedPlanner):
+    """GG-CNN2 trained with its image-wise MSE on 16 labels per image (``models/ggcnn2.pt``)."""
+
+    name = "ggcnn2"
+    default_checkpoint = DEFAULT_CHECKPOINTS["ggcnn2"]

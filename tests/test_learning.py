@@ -1,0 +1,246 @@
+"""Networks, losses, training, checkpoints, selection and the learned planners."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from graspbench.learning.checkpoint import forward_maps, load_checkpoint, save_checkpoint
+from graspbench.learning.config import CheckpointError, TrainArgs
+from graspbench.learning.data import GraspDataset
+from graspbench.learning.evaluate import physical_scores, top_k
+from graspbench.learning.losses import LOSSES, Q_ACTIVATION, dense_targets, loss_function
+from graspbench.learning.models import build_model, count_parameters, preprocess
+from graspbench.learning.train import train
+from graspbench.planners import Observation, PlannerError, load_planner
+from graspbench.planners.selection import GraspMaps, peak_pixels, select_grasps
+
+SIDE = 16
+LABELS = torch.tensor([[[4.0, 5.0, 0.3, 30.0], [10.0, 11.0, -1.2, 45.0], [0.0, 0.0, 0.0, 0.0]]])
+MASK = torch.tensor([[True, True, False]])
+
+
+def _maps(value: float = 0.0) -> dict[str, torch.Tensor]:
+    return {
+        name: torch.full((1, 1, SIDE, SIDE), value, requires_grad=True)
+        for name in ("q", "cos", "sin", "width")
+    }
+
+
+def _meta(loss: str = "mlgsl", arch: str = "fcn") -> dict:
+    return {"arch": arch, "sam": "none", "loss": loss, "q_activation": Q_ACTIVATION[loss]}
+
+
+def test_ggcnn2_has_the_published_parameter_count():
+    assert count_parameters(build_model("ggcnn2")) == 66_676
+
+
+@pytest.mark.parametrize("sam", ["none", "down", "up", "all"])
+def test_fcn_maps_have_the_input_size(sam):
+    model = build_model("fcn", sam)
+    out = model(torch.zeros(2, 1, 64, 48))
+    assert set(out) == {"q", "cos", "sin", "width"}
+    assert all(v.shape == (2, 1, 64, 48) for v in out.values())
+    # The forward helper pads sides that are not multiples of 4 and crops back.
+    assert forward_maps(model, torch.zeros(1, 1, 30, 30))["q"].shape == (1, 1, 30, 30)
+
+
+def test_preprocess_measures_height_above_the_table():
+    depth = torch.full((1, 1, 8, 8), 0.5)
+    depth[0, 0, 2, 2] = 0.4
+    x = preprocess(depth)
+    assert x[0, 0, 0, 0] == 0.0 and x[0, 0, 2, 2] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("loss", LOSSES)
+def test_each_loss_is_finite_and_raises_q_at_a_label(loss):
+    maps = _maps()
+    value = loss_function(loss)(maps, LABELS, MASK)
+    assert torch.isfinite(value)
+    value.backward()
+    grad = maps["q"].grad[0, 0]
+    # Gradient descent raises Q at both labelled pixels (row v, column u).
+    assert grad[5, 4] < 0 and grad[11, 10] < 0
+    assert torch.isfinite(grad).all()
+
+
+def test_mlgsl_sees_unlabelled_pixels_only_through_the_normaliser():
+    torch.manual_seed(0)
+    maps = {
+        k: torch.randn(1, 1, SIDE, SIDE, requires_grad=True) for k in ("q", "cos", "sin", "width")
+    }
+    loss_function("mlgsl")(maps, LABELS, MASK).backward()
+    q = maps["q"].detach()[0, 0]
+    sig = torch.sigmoid(q)
+    labelled = torch.zeros(SIDE, SIDE, dtype=torch.bool)
+    labelled[5, 4] = labelled[11, 10] = True
+    # d/dq_j of k * log(sum Q) is k * Q'(q_j) / sum Q: one constant for every unlabelled j.
+    ratio = maps["q"].grad[0, 0] / (sig * (1 - sig))
+    expected = 2 / sig.sum()
+    torch.testing.assert_close(ratio[~labelled], torch.full_like(ratio[~labelled], expected))
+    for name in ("cos", "sin", "width"):
+        grad = maps[name].grad[0, 0]
+        assert (grad[~labelled] == 0).all() and (grad[labelled] != 0).any()
+
+
+def test_padded_labels_do_not_count():
+    maps = _maps(0.3)
+    a = loss_function("mlgsl")(maps, LABELS, MASK)
+    moved = LABELS.clone()
+    moved[0, 2] = torch.tensor([7.0, 7.0, 1.0, 80.0])
+    b = loss_function("mlgsl")(maps, moved, MASK)
+    assert a.item() == pytest.approx(b.item())
+
+
+def test_imgmse_targets_fill_the_centre_third_of_each_rectangle():
+    labels = torch.tensor([[[8.0, 8.0, 0.0, 12.0]]])
+    target = dense_targets(labels, torch.tensor([[True]]), SIDE, SIDE)
+    q = target["q"][0, 0]
+    # Along the closing axis (u) +- w/6 = 2 px; across it +- w/4 = 3 px.
+    assert q[8, 6:11].tolist() == [1.0] * 5 and q[8, 5] == 0 and q[8, 11] == 0
+    assert q[5:12, 8].tolist() == [1.0] * 7 and q[4, 8] == 0
+    assert target["width"][0, 0, 8, 8] == pytest.approx(12 / 150)
+    assert target["cos"][0, 0, 8, 8] == pytest.approx(1.0)
+    assert q.sum() == 35
+
+
+def test_peaks_are_local_maxima_best_first():
+    quality = np.zeros((20, 20))
+    quality[3, 4], quality[15, 12], quality[15, 13] = 0.9, 0.7, 0.69
+    pixels = peak_pixels(quality, 2)
+    assert pixels == [(3, 4), (15, 12)]
+    maps = GraspMaps(quality, np.zeros((20, 20)), np.full((20, 20), 10.0))
+    grasps = select_grasps(maps, 2)
+    assert (grasps[0].u, grasps[0].v, grasps[0].quality) == (4.0, 3.0, 0.9)
+    sampled = select_grasps(maps, 3, "sample", np.random.default_rng(0))
+    assert {(g.v, g.u) for g in sampled} == {(3, 4), (15, 12), (15, 13)}
+    assert [g.quality for g in sampled] == sorted((g.quality for g in sampled), reverse=True)
+    with pytest.raises(ValueError, match="non-finite"):
+        GraspMaps.from_network(np.full((4, 4), np.nan), *(np.zeros((4, 4)),) * 3)
+
+
+def test_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(1)
+    model = build_model("fcn", "up")
+    meta = {**_meta(), "sam": "up", "labels_per_image": 2}
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model, meta)
+    blob = torch.load(path, weights_only=True)
+    assert blob["meta"]["labels_per_image"] == 2
+    loaded, loaded_meta = load_checkpoint(path)
+    x = torch.rand(1, 1, 32, 32)
+    model.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(model(x)["q"], loaded(x)["q"])
+    assert loaded_meta == meta
+
+
+def test_corrupt_or_mismatched_checkpoint_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(CheckpointError, match=r"bad\.pt: not a readable checkpoint"):
+        load_checkpoint(bad)
+    wrong = tmp_path / "wrong.pt"
+    save_checkpoint(wrong, build_model("fcn"), _meta(arch="ggcnn2"))
+    with pytest.raises(CheckpointError, match=r"wrong\.pt: weights do not fit a ggcnn2"):
+        load_checkpoint(wrong)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+    with pytest.raises(PlannerError, match="bad.pt"):
+        load_planner("mlgsl", {"model": str(bad)})
+    with pytest.raises(PlannerError, match="does not take the options model"):
+        load_planner("random", {"model": str(bad)})
+
+
+def test_learned_planner_returns_legal_grasps_best_first(tmp_path, small_dataset):
+    torch.manual_seed(2)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, build_model("ggcnn2"), _meta("imgmse", "ggcnn2"))
+    data = GraspDataset(small_dataset, "all", min_labels=0).data
+    depth = data.depth(0)
+    for selection in ("peak", "sample"):
+        planner = load_planner("ggcnn2", {"model": str(path), "selection": selection})
+        grasps = planner.plan(Observation(depth, {}), np.random.default_rng(0))
+        assert len(grasps) == 5
+        qualities = [g.quality for g in grasps]
+        assert qualities == sorted(qualities, reverse=True)
+        for g in grasps:
+            assert 0 <= g.u < depth.shape[1] and 0 <= g.v < depth.shape[0]
+            assert -math.pi / 2 <= g.angle <= math.pi / 2 and 0 <= g.width <= 150
+
+
+def test_a_tiny_model_overfits_four_images(tmp_path, small_dataset):
+    args = TrainArgs(
+        data=small_dataset,
+        out=tmp_path / "tiny.pt",
+        arch="fcn",
+        loss="mlgsl",
+        labels_per_image=None,
+        epochs=300,
+        batch_size=4,
+        lr=3e-3,
+        augment=False,
+        val_fraction=0.0,
+    )
+    # val_fraction 0: the validation split is empty, so score the training images directly.
+    with pytest.raises(Exception, match="no image"):
+        train(args, progress=False)
+    args = TrainArgs(**{**args.__dict__, "val_fraction": 0.25})
+    result = train(args, progress=False)
+    seen = GraspDataset(small_dataset, "train", val_fraction=0.25)
+    scores = top_k(result.model, result.meta["q_activation"], seen)
+    assert scores.top1 == 1.0, scores
+    log = (tmp_path / "tiny.csv").read_text().splitlines()
+    assert log[0].startswith("epoch,train_loss") and len(log) == args.epochs + 1
+    first, last = float(log[1].split(",")[1]), float(log[-1].split(",")[1])
+    assert last < first
+
+
+def test_physical_scores_execute_sampled_grasps(tmp_path, small_dataset):
+    torch.manual_seed(3)
+    model = build_model("fcn").eval()
+    val = GraspDataset(small_dataset, "val", val_fraction=0.25)
+    scores = physical_scores(model, "sigmoid", val, samples=10)
+    assert scores.grasps == 10 * len(val) and 0.0 <= scores.accuracy <= 1.0
+
+
+def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
+    command = [sys.executable, "-m", "graspbench.cli"]
+    out = tmp_path / "cli.pt"
+    trained = subprocess.run(
+        command
+        + ["train", "--arch", "ggcnn2", "--loss", "imgmse", "--data", str(small_dataset),
+           "--labels-per-image", "4", "--epochs", "1", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert trained.returncode == 0, trained.stderr
+    assert "val Top-1" in trained.stdout and out.exists()
+    evaluated = subprocess.run(
+        command + ["evaluate", "--model", str(out), "--data", str(small_dataset),
+                   "--physical", "1", "--samples", "4"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert "Top-1" in evaluated.stdout and "physical: accuracy" in evaluated.stdout
+    picture = tmp_path / "show.png"
+    shown = subprocess.run(
+        command + ["show", "--planner", "ggcnn2", "--model", str(out), "--objects", "primitives",
+                   "--image-size", "64", "--out", str(picture)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert shown.returncode == 0, shown.stderr
+    assert picture.stat().st_size > 1000
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a checkpoint")
+    run = subprocess.run(
+        command + ["run", "--planner", "mlgsl", "--model", str(bad), "--protocol", "ci",
+                   "--out", str(tmp_path / "run")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 2 and "bad.pt" in run.stderr
+    assert run.stderr.count("\n") == 1 and not (tmp_path / "run" / "trials.csv").exists()
