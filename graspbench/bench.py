@@ -182,3 +182,70 @@ def bench_sim(
         successes=successes,
         attempts=attempts,
     )
+
+
+@dataclass(frozen=True)
+class LabellingBenchResult:
+    """Speed of the dataset generator (physically labelled grasp attempts).
+
+    Attributes:
+        scenes: ``isolated`` or ``clutter``.
+        images: Images labelled.
+        workers: Worker processes.
+        seconds: Whole-process wall-clock time of the generation (s), pool start included.
+        candidates: Candidates considered.
+        executed: Candidates executed physically (passed the descent sweep).
+        labels: Successful attempts kept as labels.
+        stage_seconds: Worker time per stage (reset, sample, sweep, screen, confirm).
+    """
+
+    scenes: str
+    images: int
+    workers: int
+    seconds: float
+    candidates: int
+    executed: int
+    labels: int
+    stage_seconds: dict
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        total = sum(self.stage_seconds.values()) or 1.0
+        stages = ", ".join(
+            f"{k} {100 * v / total:.0f} %" for k, v in sorted(self.stage_seconds.items()) if v
+        )
+        return [
+            f"labelling ({self.scenes}, {self.images} images, {self.workers} workers): "
+            f"{self.executed / self.seconds:.0f} executed attempts/s, "
+            f"{self.candidates / self.seconds:.0f} candidates/s, "
+            f"{self.labels / self.seconds:.0f} labels/s, {self.images / self.seconds:.2f} images/s",
+            f"labelling worker time: {stages}",
+        ]
+
+
+def bench_labelling(
+    images: int = 40, workers: int = 2, scenes: str = "isolated", objects: str = "train"
+) -> LabellingBenchResult:
+    """Generate a throw-away dataset and report how fast grasps were labelled."""
+    import tempfile
+    from pathlib import Path
+
+    from graspbench.dataset.generate import DatasetOptions, generate_dataset
+    from graspbench.dataset.storage import load_dataset
+
+    options = DatasetOptions(scenes=scenes, images=images, objects=objects, shard_size=images)
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        manifest = generate_dataset(options, Path(folder), workers=workers, progress=False)
+        seconds = time.perf_counter() - start
+        arrays = load_dataset(Path(folder)).arrays
+    return LabellingBenchResult(
+        scenes=scenes,
+        images=images,
+        workers=workers,
+        seconds=seconds,
+        candidates=int(arrays["attempts"].sum()),
+        executed=int(arrays["screened"].sum()),
+        labels=int(arrays["num_labels"].sum()),
+        stage_seconds=manifest["stage_seconds"],
+    )

@@ -313,6 +313,11 @@ def _bench(args: argparse.Namespace) -> int:
     result = bench_sim(objects=args.objects, image_size=args.image_size, attempts=args.attempts)
     for line in result.lines():
         print(line)
+    if args.label_images:
+        from graspbench.bench import bench_labelling
+
+        for line in bench_labelling(args.label_images, args.workers, args.label_scenes).lines():
+            print(line)
     return 0
 
 
@@ -524,6 +529,25 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive(1),
         default=30,
         help="isolated grasp attempts to time (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--label-images",
+        type=_positive(0),
+        default=40,
+        help="images of a throw-away dataset to time the labelling on (default: %(default)s; "
+        "0 skips)",
+    )
+    bench.add_argument(
+        "--label-scenes",
+        choices=("isolated", "clutter"),
+        default="isolated",
+        help="scene type of the labelling benchmark (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--workers",
+        type=_positive(1),
+        default=2,
+        help="worker processes of the labelling benchmark (default: %(default)s)",
     )
     bench.set_defaults(handler=_bench)
 

@@ -19,11 +19,14 @@ def test_version():
 
 
 def test_bench_prints_measured_figures():
-    result = run_cli("bench", "--attempts", "2", "--image-size", "32")
+    result = run_cli(
+        "bench", "--attempts", "2", "--image-size", "32", "--label-images", "2", "--workers", "1"
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert len(lines) == 3 and lines[0].startswith("physics: ")
+    assert len(lines) == 5 and lines[0].startswith("physics: ")
     assert "ms at 32x32 px" in lines[1] and "/2 aimed grasps" in lines[2]
+    assert "labelling (isolated, 2 images, 1 workers)" in lines[3] and "attempts/s" in lines[3]
     assert result.stderr == ""  # PyBullet's banners are kept out of the output
 
 

@@ -244,3 +244,24 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
     )  # fmt: skip
     assert run.returncode == 2 and "bad.pt" in run.stderr
     assert run.stderr.count("\n") == 1 and not (tmp_path / "run" / "trials.csv").exists()
+
+
+def test_a_protocol_runs_with_a_learned_planner_and_records_its_model(tmp_path):
+    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.spec import load_protocol
+
+    torch.manual_seed(4)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, build_model("fcn"), _meta())
+    protocol = load_protocol("ci").with_overrides(
+        objects="primitives", trials_per_object=None, rounds=None, seed=None
+    )
+    out = tmp_path / "run"
+    summary = run_protocol(
+        protocol, "mlgsl", out, progress=False, planner_options={"model": str(path)}
+    )
+    assert summary.exists()
+    config = (out / "config.json").read_text()
+    assert str(path) in config
+    rows = (out / "trials.csv").read_text().splitlines()
+    assert len(rows) == 1 + 7  # one trial per primitive
