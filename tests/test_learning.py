@@ -265,3 +265,23 @@ def test_a_protocol_runs_with_a_learned_planner_and_records_its_model(tmp_path):
     assert str(path) in config
     rows = (out / "trials.csv").read_text().splitlines()
     assert len(rows) == 1 + 7  # one trial per primitive
+
+
+@pytest.mark.parametrize(
+    "name,arch,loss,k", [("mlgsl", "fcn", "mlgsl", 2), ("ggcnn2", "ggcnn2", "imgmse", 16)]
+)
+def test_shipped_checkpoints_load_and_say_how_they_were_trained(name, arch, loss, k):
+    from graspbench.planners.learned import DEFAULT_CHECKPOINTS, MODELS_DIR
+
+    path = MODELS_DIR / DEFAULT_CHECKPOINTS[name]
+    blob = torch.load(path, weights_only=True)
+    meta = blob["meta"]
+    assert (meta["arch"], meta["loss"], meta["labels_per_image"]) == (arch, loss, k)
+    assert meta["dataset"]["manifest_hash"] and meta["metrics"]["val_top1"] > 0
+    card = path.with_suffix(".md").read_text()
+    assert "graspbench train" in card and "graspbench dataset" in card
+    planner = load_planner(name)
+    depth = np.full((64, 64), 0.5, dtype=np.float32)
+    depth[20:40, 28:36] = 0.45
+    grasps = planner.plan(Observation(depth, {}), np.random.default_rng(0))
+    assert len(grasps) == 5
