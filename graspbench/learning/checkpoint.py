@@ -63,6 +63,8 @@ def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
+    if not zipfile.is_zipfile(path):
+        raise CheckpointError(f"{path}: not a readable checkpoint (not a torch.save archive)")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except (
@@ -95,8 +97,8 @@ def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:
 def _reason(exc: Exception) -> str:
     """One short printable line from a loader's (often multi-line) message."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    # A weights-only refusal explains itself on its "WeightsUnpickler error" line.
-    line = next((x for x in lines if "WeightsUnpickler error" in x), lines[0] if lines else "")
+    # A weights-only refusal names what it refused on its "Unsupported global" line.
+    line = next((x for x in lines if "Unsupported global" in x), lines[0] if lines else "")
     printable = "".join(c for c in line if c.isprintable())
     return (printable or type(exc).__name__)[:MAX_REASON_CHARS]
 
