@@ -57,14 +57,7 @@ def _replay(options: DatasetOptions, root) -> list[tuple[int, int]]:
             np.testing.assert_array_equal(
                 encode_depth(obs["depth"], options.depth_format), data.arrays["depth"][i]
             )
-            labeller = Labeller(
-                env.world,
-                env.gripper,
-                env.camera,
-                obs["depth"],
-                obs["segmentation"],
-                env.execution,
-            )
+            labeller = Labeller.for_observation(env, obs)
             ok = 0
             for u, v, phi, w in data.labels(i):
                 grasp = Grasp(float(u), float(v), float(phi), float(w))

@@ -240,7 +240,7 @@ def _label(options: DatasetOptions, index: int, seed: int) -> dict:
     start = time.perf_counter()
     candidates = draw_candidates(depth, env.camera, rng, config)
     sample_s = time.perf_counter() - start
-    labeller = Labeller(env.world, env.gripper, env.camera, depth, segmentation, env.execution)
+    labeller = Labeller.for_observation(env, obs)
     labels, stats = labeller.label(candidates, config)
     labeller.release()
     label_array = np.array(

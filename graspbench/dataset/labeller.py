@@ -315,6 +315,23 @@ class Labeller:
         self._bodies = [world.table_id, *world.objects]
         self._body_of_index = {obj.index + 1: body for body, obj in world.objects.items()}
 
+    @classmethod
+    def for_observation(cls, env, observation: dict) -> Labeller:
+        """A labeller of the scene a ``PlanarGraspEnv`` has just observed.
+
+        Args:
+            env: The environment (after ``reset``), observing depth and segmentation.
+            observation: Its observation; its depth (m) is what candidates are lifted with.
+        """
+        return cls(
+            env.world,
+            env.gripper,
+            env.camera,
+            observation["depth"],
+            observation["segmentation"],
+            env.execution,
+        )
+
     def release(self) -> None:
         """Free the saved state (the labeller cannot restore afterwards)."""
         if self._state is not None:

@@ -132,14 +132,7 @@ def physical_scores(
             height, width = obs["depth"].shape
             rows = rng.integers(0, height, size=samples)
             cols = rng.integers(0, width, size=samples)
-            labeller = Labeller(
-                env.world,
-                env.gripper,
-                env.camera,
-                obs["depth"],
-                obs["segmentation"],
-                env.execution,
-            )
+            labeller = Labeller.for_observation(env, obs)
             for row, col in zip(rows, cols, strict=True):
                 grasp = maps.grasp_at(int(row), int(col))
                 predicted.append(grasp.quality >= POSITIVE_QUALITY)
