@@ -11,10 +11,8 @@ number of workers, and an interrupted run resumes at the first missing shard.
 from __future__ import annotations
 
 import json
-import platform
 import time
 from dataclasses import asdict, dataclass, fields
-from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +29,7 @@ from graspbench.dataset.storage import (
     shard_name,
 )
 from graspbench.parallel import ordered_map, unit_seed
+from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objectsets import object_set
 from graspbench.sim.scenes import SceneBuildError
@@ -270,15 +269,6 @@ def _label(options: DatasetOptions, index: int, seed: int) -> dict:
 # --- driver side --------------------------------------------------------------------------
 
 
-def _versions() -> dict:
-    return {
-        "graspbench": version("graspbench"),
-        "pybullet": version("pybullet"),
-        "numpy": version("numpy"),
-        "python": platform.python_version(),
-    }
-
-
 def _camera_record(options: DatasetOptions) -> dict:
     from graspbench.sim.camera import Camera, CameraIntrinsics
 
@@ -325,7 +315,7 @@ def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: 
     return {
         "format": FORMAT_VERSION,
         "options": asdict(options),
-        "versions": _versions(),
+        "versions": package_versions(),
         "object_names": [spec.name for spec in specs],
         "camera": _camera_record(options),
         "complete": False,

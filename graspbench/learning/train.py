@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import time
 from dataclasses import asdict, dataclass
-from importlib.metadata import version
 from pathlib import Path
 
 import torch
@@ -29,6 +28,7 @@ from graspbench.learning.models import (
     count_parameters,
     preprocess,
 )
+from graspbench.provenance import package_versions
 
 LOG_COLUMNS = ("epoch", "train_loss", "val_top1", "val_top5", "seconds", "best")
 
@@ -97,7 +97,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
             "val_images": len(val_set),
         },
         "training": settings,
-        "versions": {"graspbench": version("graspbench"), "torch": str(torch.__version__)},
+        "versions": {**package_versions(), "torch": str(torch.__version__)},
     }
     log = log_path(args.out)
     log.parent.mkdir(parents=True, exist_ok=True)

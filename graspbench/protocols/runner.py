@@ -13,10 +13,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import platform
 import time
 from dataclasses import dataclass
-from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,7 @@ from graspbench.parallel import ordered_map, unit_seed
 from graspbench.planners import Observation, load_planner
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
+from graspbench.provenance import package_versions
 from graspbench.sim.objectsets import object_set
 
 COLUMNS = (
@@ -213,13 +212,7 @@ def config_of(protocol: Protocol, planner: str, planner_options: dict | None = N
         "protocol": protocol.as_dict(),
         "planner": planner,
         "planner_options": planner_options or {},
-        "versions": {
-            "graspbench": version("graspbench"),
-            "pybullet": version("pybullet"),
-            "numpy": version("numpy"),
-            "gymnasium": version("gymnasium"),
-            "python": platform.python_version(),
-        },
+        "versions": package_versions(),
     }
 
 
