@@ -84,6 +84,8 @@ def _planner_options(args: argparse.Namespace) -> dict:
         options["model"] = str(args.model)
     if getattr(args, "selection", None) is not None:
         options["selection"] = args.selection
+    if getattr(args, "width_scale", None) is not None:
+        options["width_scale"] = args.width_scale
     return options
 
 
@@ -106,6 +108,8 @@ def _train(args: argparse.Namespace) -> int:
             val_images=args.val_images,
             augment=not args.no_augment,
             threads=args.threads,
+            angle_weight=args.angle_weight,
+            width_weight=args.width_weight,
         )
     )
     meta = result.meta
@@ -133,15 +137,25 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.images is not None:
         val.indices = val.indices[: args.images]
     scores = top_k(model, meta["q_activation"], val)
-    print(f"Top-1 {scores.top1:.3f}, Top-5 {scores.top5:.3f} over {scores.images} images")
+    print(
+        f"Top-1 {scores.top1:.3f}, Top-5 {scores.top5:.3f} over {scores.images} images; "
+        f"at the labels: width error {scores.width_mae_px:.2f} px, "
+        f"angle error {scores.angle_mae_deg:.1f} deg (mean absolute)"
+    )
     if args.physical > 0:
         phys = physical_scores(
-            model, meta["q_activation"], val, samples=args.samples, images=args.physical
+            model,
+            meta["q_activation"],
+            val,
+            samples=args.samples,
+            images=args.physical,
+            width_scale=args.width_scale,
         )
         print(
             f"physical: accuracy {phys.accuracy:.3f}, recall {phys.recall:.3f}, precision "
             f"{phys.precision:.3f} over {phys.grasps} executed grasps on {phys.images} images "
-            f"({phys.successes} succeeded)"
+            f"({phys.successes} succeeded); best grasp succeeded on "
+            f"{phys.top1_success:.3f} of the images"
         )
     return 0
 
@@ -222,6 +236,13 @@ def _add_learning(commands) -> None:
     )
     train.add_argument("--no-augment", action="store_true", help="no random rotation and zoom")
     train.add_argument("--threads", type=_positive(1), help="torch CPU threads")
+    for term in ("angle", "width"):
+        train.add_argument(
+            f"--{term}-weight",
+            type=float,
+            default=getattr(defaults, f"{term}_weight"),
+            help=f"factor on the loss's {term} term (default: %(default)s, the paper's)",
+        )
     train.set_defaults(handler=_train)
 
     evaluate = commands.add_parser(
@@ -248,6 +269,12 @@ def _add_learning(commands) -> None:
         help="uniformly sampled grasps executed per image (default: 100)",
     )
     evaluate.add_argument("--threads", type=_positive(1), help="torch CPU threads")
+    evaluate.add_argument(
+        "--width-scale",
+        type=float,
+        default=1.0,
+        help="physical scores: open this many times the predicted width (default: 1)",
+    )
     evaluate.set_defaults(handler=_evaluate)
 
     show = commands.add_parser(
@@ -279,6 +306,9 @@ def _add_learning(commands) -> None:
         "--selection",
         choices=("peak", "sample"),
         help="learned planners: peak of Q (default) or sampling by Q",
+    )
+    show.add_argument(
+        "--width-scale", type=float, help="learned planners: factor on the predicted width"
     )
     show.add_argument("--out", type=Path, required=True, help="PNG file to write")
     show.set_defaults(handler=_show)
@@ -340,6 +370,7 @@ def _dataset_generate(args: argparse.Namespace) -> int:
         depth_format=args.depth_format,
         shard_size=args.shard_size,
         confirm=args.confirm,
+        recipe_fraction=args.recipe_fraction,
     )
     try:
         generate_dataset(options, args.out, args.workers, args.resume, args.overwrite)
@@ -442,6 +473,13 @@ def _add_dataset(commands) -> None:
         type=_fraction,
         default=defaults.uniform_fraction,
         help="share of candidates drawn uniformly over the image (default: %(default)s)",
+    )
+    dataset.add_argument(
+        "--recipe-fraction",
+        type=_fraction,
+        default=defaults.recipe_fraction,
+        help="isolated scenes: share of images whose object is drawn family first from the "
+        "set's recipe objects, the rest uniformly (default: %(default)s)",
     )
     dataset.add_argument(
         "--min-objects",
@@ -569,6 +607,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--selection",
         choices=("peak", "sample"),
         help="learned planners: the peak of Q (default) or a pixel sampled in proportion to Q",
+    )
+    run.add_argument(
+        "--width-scale",
+        type=float,
+        help="learned planners: open this many times the predicted width (default: 1)",
     )
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue an interrupted run")

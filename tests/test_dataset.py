@@ -273,3 +273,34 @@ def test_dataset_cli_generates_and_describes(tmp_path):
         command + ["dataset", "info", str(tmp_path)], capture_output=True, text=True
     )
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+
+
+def test_recipe_fraction_draws_recipe_families_evenly():
+    from graspbench.dataset.generate import chosen_object, recipe_families
+    from graspbench.sim.objectsets import object_set
+
+    specs = object_set("train")
+    families = recipe_families(specs)
+    assert "zinc_can" in families and not any("random_urdf" in f for f in families)
+    options = DatasetOptions(images=400, recipe_fraction=0.5)
+    names = [chosen_object(options, i, specs) for i in range(400)]
+    assert names == [chosen_object(options, i, specs) for i in range(400)]
+    drawn = [n for n in names if n is not None]
+    assert 150 < len(drawn) < 250
+    owner = {name: family for family, members in families.items() for name in members}
+    assert all(n in owner for n in drawn)
+    # Family first: about 200 / 29 draws per family, none left out for long.
+    assert len({owner[n] for n in drawn}) >= len(families) - 3
+    assert all(n is None for n in (chosen_object(DatasetOptions(), i, specs) for i in range(20)))
+
+
+def test_recipe_fraction_is_checked():
+    with pytest.raises(DatasetError, match="isolated scenes only"):
+        DatasetOptions(scenes="clutter", recipe_fraction=0.5)
+    with pytest.raises(DatasetError, match=r"\[0, 1\]"):
+        DatasetOptions(recipe_fraction=1.5)
+    with pytest.raises(DatasetError, match="no recipe objects"):
+        from graspbench.dataset.generate import chosen_object
+        from graspbench.sim.objectsets import object_set
+
+        chosen_object(replace(ISOLATED, recipe_fraction=1.0), 0, object_set("primitives"))

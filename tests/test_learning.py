@@ -14,7 +14,13 @@ from graspbench.learning.checkpoint import forward_maps, load_checkpoint, save_c
 from graspbench.learning.config import CheckpointError, TrainArgs
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
-from graspbench.learning.losses import LOSSES, Q_ACTIVATION, dense_targets, loss_function
+from graspbench.learning.losses import (
+    LOSSES,
+    Q_ACTIVATION,
+    LossWeights,
+    dense_targets,
+    loss_function,
+)
 from graspbench.learning.models import build_model, count_parameters, preprocess
 from graspbench.learning.train import train
 from graspbench.planners import Observation, PlannerError, load_planner
@@ -86,6 +92,29 @@ def test_mlgsl_sees_unlabelled_pixels_only_through_the_normaliser():
     for name in ("cos", "sin", "width"):
         grad = maps[name].grad[0, 0]
         assert (grad[~labelled] == 0).all() and (grad[labelled] != 0).any()
+
+
+@pytest.mark.parametrize("loss", LOSSES)
+def test_loss_weights_scale_only_their_own_term(loss):
+    torch.manual_seed(1)
+    base = {k: torch.randn(1, 1, SIDE, SIDE) for k in ("q", "cos", "sin", "width")}
+
+    def grads(weights: LossWeights) -> dict[str, torch.Tensor]:
+        maps = {k: v.clone().requires_grad_(True) for k, v in base.items()}
+        loss_function(loss)(maps, LABELS, MASK, weights).backward()
+        return {k: v.grad for k, v in maps.items()}
+
+    paper, heavy = grads(LossWeights()), grads(LossWeights(angle=3.0, width=10.0))
+    torch.testing.assert_close(heavy["q"], paper["q"])
+    torch.testing.assert_close(heavy["cos"], 3.0 * paper["cos"])
+    torch.testing.assert_close(heavy["sin"], 3.0 * paper["sin"])
+    torch.testing.assert_close(heavy["width"], 10.0 * paper["width"])
+    assert paper["width"].abs().sum() > 0
+
+
+def test_negative_loss_weights_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="loss weights"):
+        TrainArgs(data=tmp_path, out=tmp_path / "m.pt", width_weight=-1.0)
 
 
 def test_padded_labels_do_not_count():
@@ -172,6 +201,14 @@ def test_learned_planner_returns_legal_grasps_best_first(tmp_path, small_dataset
         for g in grasps:
             assert 0 <= g.u < depth.shape[1] and 0 <= g.v < depth.shape[0]
             assert -math.pi / 2 <= g.angle <= math.pi / 2 and 0 <= g.width <= 150
+    rng = np.random.default_rng(0)
+    plain = load_planner("ggcnn2", {"model": str(path)}).plan(Observation(depth, {}), rng)
+    wide = load_planner("ggcnn2", {"model": str(path), "width_scale": 1.5})
+    for a, b in zip(plain, wide.plan(Observation(depth, {}), rng), strict=True):
+        assert (a.u, a.v, a.angle) == (b.u, b.v, b.angle)
+        assert b.width == pytest.approx(min(1.5 * a.width, 150.0))
+    with pytest.raises(PlannerError, match="width_scale must be positive"):
+        load_planner("ggcnn2", {"model": str(path), "width_scale": 0.0})
 
 
 def test_a_tiny_model_overfits_four_images(tmp_path, small_dataset):
@@ -207,6 +244,7 @@ def test_physical_scores_execute_sampled_grasps(tmp_path, small_dataset):
     val = GraspDataset(small_dataset, "val", val_fraction=0.25)
     scores = physical_scores(model, "sigmoid", val, samples=10)
     assert scores.grasps == 10 * len(val) and 0.0 <= scores.accuracy <= 1.0
+    assert 0.0 <= scores.top1_success <= 1.0
 
 
 def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):

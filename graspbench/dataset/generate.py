@@ -40,6 +40,10 @@ CANDIDATE_STREAM = 1
 """Spawn key of an image's candidate generator, separate from its scene's."""
 COUNT_STREAM = 2
 """Spawn key of the generator that draws a clutter scene's object count."""
+OBJECT_STREAM = 3
+"""Spawn key of the generator that draws an isolated image's object (``recipe_fraction``)."""
+RECIPE_SOURCE_PREFIX = "graspbench.sim.recipes:"
+"""How a manifest's ``source`` names a recipe object: ``graspbench.sim.recipes:FAMILY seed=...``."""
 DEFAULT_SHARD_SIZE = 100
 """Images per shard file."""
 SCENE_RETRIES = 3
@@ -66,6 +70,12 @@ class DatasetOptions:
         depth_format: ``float16`` metres or ``uint16_mm`` millimetres.
         shard_size: Images per shard file.
         confirm: Keep only labels that also succeed under the benchmark's full execution.
+        recipe_fraction: Isolated scenes: share of the images whose object is drawn family
+            first from the set's recipe objects (a recipe family uniformly, then one of its
+            variants); the other images draw uniformly from the whole set, as the
+            benchmark env does. The training pool holds 786 random_urdfs and two or three
+            variants of each of 29 recipe families, so uniform draws show a recipe shape
+            in 7 % of the images.
     """
 
     scenes: str = "isolated"
@@ -82,6 +92,7 @@ class DatasetOptions:
     depth_format: str = "float16"
     shard_size: int = DEFAULT_SHARD_SIZE
     confirm: bool = False
+    recipe_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scenes not in SCENE_TYPES:
@@ -96,6 +107,10 @@ class DatasetOptions:
             raise DatasetError("images and shard_size must be at least 1, image_size at least 8")
         if not 1 <= self.min_objects <= self.max_objects:
             raise DatasetError("need 1 <= min_objects <= max_objects")
+        if not 0.0 <= self.recipe_fraction <= 1.0:
+            raise DatasetError("recipe_fraction must be in [0, 1]")
+        if self.recipe_fraction > 0 and self.scenes != "isolated":
+            raise DatasetError("recipe_fraction applies to isolated scenes only")
         try:
             self.label_config()
         except ValueError as exc:
@@ -156,10 +171,40 @@ def make_env(options: DatasetOptions):
     )
 
 
-def reset_options(options: DatasetOptions, index: int) -> dict:
-    """The ``env.reset`` options that rebuild image ``index``."""
+def recipe_families(specs) -> dict[str, list[str]]:
+    """Recipe family -> names of its objects, in set order (random_urdfs have no family)."""
+    families: dict[str, list[str]] = {}
+    for spec in specs:
+        if spec.source.startswith(RECIPE_SOURCE_PREFIX):
+            family = spec.source[len(RECIPE_SOURCE_PREFIX) :].split()[0]
+            families.setdefault(family, []).append(spec.name)
+    return families
+
+
+def chosen_object(options: DatasetOptions, index: int, specs) -> str | None:
+    """The object of isolated image ``index`` under ``recipe_fraction`` (None: env's draw).
+
+    Raises:
+        DatasetError: If a recipe draw is due and the set has no recipe objects.
+    """
+    if options.recipe_fraction <= 0:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence([options.seed, index, OBJECT_STREAM]))
+    if rng.random() >= options.recipe_fraction:
+        return None
+    families = recipe_families(specs)
+    if not families:
+        raise DatasetError(f"object set '{options.objects}' has no recipe objects to draw")
+    family = sorted(families)[int(rng.integers(len(families)))]
+    names = families[family]
+    return names[int(rng.integers(len(names)))]
+
+
+def reset_options(options: DatasetOptions, index: int, specs=()) -> dict:
+    """The ``env.reset`` options that rebuild image ``index`` (``specs``: the object set)."""
     if options.scenes == "isolated":
-        return {}
+        name = chosen_object(options, index, specs)
+        return {} if name is None else {"object": name}
     return {"num_objects": clutter_count(options, index)}
 
 
@@ -199,7 +244,7 @@ def _reset(env, options: DatasetOptions, index: int, seed: int):
     """
     for retry in range(SCENE_RETRIES + 1):
         try:
-            obs, info = env.reset(seed=seed, options=reset_options(options, index))
+            obs, info = env.reset(seed=seed, options=reset_options(options, index, env.specs))
             return obs, info, seed
         except SceneBuildError:
             if retry == SCENE_RETRIES:
@@ -247,7 +292,7 @@ def _label(options: DatasetOptions, index: int, seed: int) -> dict:
     ).reshape(-1, 4)
     scene = {
         "seed": seed,
-        "reset_options": reset_options(options, index),
+        "reset_options": reset_options(options, index, _WORKER["env"].specs),
         "objects": info["objects"],
         "removed": info["removed"],
     }

@@ -43,6 +43,10 @@ class TrainArgs:
         val_images: Validate on at most this many of them each epoch (None: all).
         augment: Apply the random rotation and zoom.
         threads: Torch CPU threads (None: torch's default).
+        angle_weight: Factor on the loss's angle term (the paper: 1).
+        width_weight: Factor on the loss's width term (the paper: 1). The paper's width
+            unit, 150 px, is the width range of its 300-px images; a gripper that opens to
+            a fifth of that in the image leaves the width error almost unweighted.
     """
 
     data: Path
@@ -60,6 +64,8 @@ class TrainArgs:
     val_images: int | None = None
     augment: bool = True
     threads: int | None = None
+    angle_weight: float = 1.0
+    width_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHITECTURES:
@@ -74,3 +80,5 @@ class TrainArgs:
             raise TrainingError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
             raise TrainingError("epochs and batch size must be at least 1, lr positive")
+        if not (self.angle_weight >= 0 and self.width_weight >= 0):
+            raise TrainingError("loss weights must be non-negative numbers")

@@ -9,12 +9,14 @@ Every loss takes
 
 and returns a scalar: the per-image loss (a sum over that image's labels for the per-label
 losses, as in the paper) averaged over the batch. Angles enter as (cos 2phi, sin 2phi),
-widths divided by ``WIDTH_SCALE_PX``.
+widths divided by ``WIDTH_SCALE_PX``. ``weights`` scales the angle and width terms; the
+paper's losses are the default, both weights 1.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -32,6 +34,22 @@ FILLED_LENGTH_FRACTION = 1.0 / 3.0
 """ImgMSE fills the centre third of each grasp rectangle along the closing axis (GG-CNN)."""
 MIN_HALF_EXTENT_PX = 0.5
 """A filled rectangle covers at least the label's own pixel, however narrow the grasp."""
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Factors on a loss's regression terms (the paper: both 1).
+
+    Attributes:
+        angle: Factor on the (cos 2phi, sin 2phi) squared errors.
+        width: Factor on the squared error of w / ``WIDTH_SCALE_PX``.
+    """
+
+    angle: float = 1.0
+    width: float = 1.0
+
+
+PAPER_WEIGHTS = LossWeights()
 
 
 def label_targets(labels: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -74,7 +92,7 @@ def _masked_image_mean(per_label: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 def _regression_terms(
     predicted: dict[str, torch.Tensor], labels: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-label squared errors of the angle (cos and sin together) and the width."""
+    """Per-label squared errors (B, K) of the angle (cos and sin together) and the width."""
     target = label_targets(labels)
     angle = (predicted["cos"] - target["cos"]) ** 2 + (predicted["sin"] - target["sin"]) ** 2
     width = (predicted["width"] - target["width"]) ** 2
@@ -94,7 +112,10 @@ def log_selection_probability(raw_q: torch.Tensor, labels: torch.Tensor) -> torc
 
 
 def mlgsl_loss(
-    maps: dict[str, torch.Tensor], labels: torch.Tensor, mask: torch.Tensor
+    maps: dict[str, torch.Tensor],
+    labels: torch.Tensor,
+    mask: torch.Tensor,
+    weights: LossWeights = PAPER_WEIGHTS,
 ) -> torch.Tensor:
     """MLGSL: sum over labels of -log P(p_i | Q) + MSE(phi_i) + MSE(w_i).
 
@@ -103,27 +124,38 @@ def mlgsl_loss(
     at = _at_labels(maps, labels)
     angle, width = _regression_terms(at, labels)
     nll = -log_selection_probability(maps["q"], labels)
-    return _masked_image_mean(nll + angle + width, mask)
+    return _masked_image_mean(nll + weights.angle * angle + weights.width * width, mask)
 
 
 def mlgsl_log_loss(
-    maps: dict[str, torch.Tensor], labels: torch.Tensor, mask: torch.Tensor
+    maps: dict[str, torch.Tensor],
+    labels: torch.Tensor,
+    mask: torch.Tensor,
+    weights: LossWeights = PAPER_WEIGHTS,
 ) -> torch.Tensor:
     """MLGSL+Log: sum over labels of -log P(p_i | Q) + log MSE(phi_i) + log MSE(w_i)."""
     at = _at_labels(maps, labels)
     angle, width = _regression_terms(at, labels)
     nll = -log_selection_probability(maps["q"], labels)
-    per_label = nll + torch.log(angle + LOG_MSE_EPS) + torch.log(width + LOG_MSE_EPS)
+    per_label = (
+        nll
+        + weights.angle * torch.log(angle + LOG_MSE_EPS)
+        + weights.width * torch.log(width + LOG_MSE_EPS)
+    )
     return _masked_image_mean(per_label, mask)
 
 
 def pixmse_loss(
-    maps: dict[str, torch.Tensor], labels: torch.Tensor, mask: torch.Tensor
+    maps: dict[str, torch.Tensor],
+    labels: torch.Tensor,
+    mask: torch.Tensor,
+    weights: LossWeights = PAPER_WEIGHTS,
 ) -> torch.Tensor:
     """PixMSE: sum over labels of MSE(q_i, 1) + MSE(phi_i) + MSE(w_i), labelled pixels only."""
     at = _at_labels(maps, labels)
     angle, width = _regression_terms(at, labels)
-    return _masked_image_mean((at["q"] - 1.0) ** 2 + angle + width, mask)
+    per_label = (at["q"] - 1.0) ** 2 + weights.angle * angle + weights.width * width
+    return _masked_image_mean(per_label, mask)
 
 
 def dense_targets(
@@ -158,12 +190,16 @@ def dense_targets(
 
 
 def imgmse_loss(
-    maps: dict[str, torch.Tensor], labels: torch.Tensor, mask: torch.Tensor
+    maps: dict[str, torch.Tensor],
+    labels: torch.Tensor,
+    mask: torch.Tensor,
+    weights: LossWeights = PAPER_WEIGHTS,
 ) -> torch.Tensor:
     """ImgMSE (GG-CNN2): per-pixel MSE over the whole image of Q, cos, sin and width."""
     height, width = maps["q"].shape[-2:]
     target = dense_targets(labels, mask, height, width)
-    return sum(F.mse_loss(maps[name], target[name]) for name in ("q", "cos", "sin", "width"))
+    factor = {"q": 1.0, "cos": weights.angle, "sin": weights.angle, "width": weights.width}
+    return sum(factor[name] * F.mse_loss(maps[name], target[name]) for name in factor)
 
 
 LOSS_FUNCTIONS: dict[str, Callable[..., torch.Tensor]] = {

@@ -22,7 +22,7 @@ from graspbench.learning.checkpoint import manifest_hash, save_checkpoint
 from graspbench.learning.config import TrainArgs, TrainingError
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import top_k
-from graspbench.learning.losses import Q_ACTIVATION, loss_function
+from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
 from graspbench.learning.models import (
     build_model,
     count_parameters,
@@ -30,7 +30,16 @@ from graspbench.learning.models import (
 )
 from graspbench.provenance import package_versions
 
-LOG_COLUMNS = ("epoch", "train_loss", "val_top1", "val_top5", "seconds", "best")
+LOG_COLUMNS = (
+    "epoch",
+    "train_loss",
+    "val_top1",
+    "val_top5",
+    "val_width_mae_px",
+    "val_angle_mae_deg",
+    "seconds",
+    "best",
+)
 
 
 def log_path(out: Path) -> Path:
@@ -77,6 +86,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     model = build_model(args.arch, args.sam)
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_fn = loss_function(args.loss)
+    weights = LossWeights(angle=args.angle_weight, width=args.width_weight)
     shuffle = torch.Generator().manual_seed(args.seed)
     loader = DataLoader(train_set, batch_size=args.batch_size, shuffle=True, generator=shuffle)
     q_activation = Q_ACTIVATION[args.loss]
@@ -115,7 +125,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
             )
             for batch in bar:
                 maps = model(preprocess(batch["depth"]))
-                loss = loss_fn(maps, batch["labels"], batch["mask"])
+                loss = loss_fn(maps, batch["labels"], batch["mask"], weights)
                 if not torch.isfinite(loss):
                     raise TrainingError(
                         f"the {args.loss} loss became {loss.item()} in epoch {epoch}; "
@@ -138,6 +148,8 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                     "train_loss": total / max(batches, 1),
                     "val_top1": scores.top1,
                     "val_top5": scores.top5,
+                    "val_width_mae_px": scores.width_mae_px,
+                    "val_angle_mae_deg": scores.angle_mae_deg,
                     "val_images": scores.images,
                 }
                 meta["seconds"] = elapsed
@@ -148,6 +160,8 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                     "train_loss": f"{total / max(batches, 1):.6f}",
                     "val_top1": f"{scores.top1:.4f}",
                     "val_top5": f"{scores.top5:.4f}",
+                    "val_width_mae_px": f"{scores.width_mae_px:.3f}",
+                    "val_angle_mae_deg": f"{scores.angle_mae_deg:.2f}",
                     "seconds": f"{elapsed:.1f}",
                     "best": int(improved),
                 }

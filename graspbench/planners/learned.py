@@ -13,7 +13,12 @@ import numpy as np
 
 from graspbench.grasp import Grasp
 from graspbench.planners import Observation
-from graspbench.planners.selection import SELECTIONS, TOP_GRASPS, select_grasps
+from graspbench.planners.selection import (
+    DEFAULT_WIDTH_SCALE,
+    SELECTIONS,
+    TOP_GRASPS,
+    select_grasps,
+)
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 """The shipped checkpoints (the repository's ``models/``)."""
@@ -28,6 +33,7 @@ class LearnedPlanner:
         selection: ``peak`` (default) or ``sample``.
         top: Grasps returned, best first.
         threads: Torch CPU threads (None: torch's default).
+        width_scale: Factor on the predicted width of the executed grasps.
     """
 
     name = "learned"
@@ -39,6 +45,7 @@ class LearnedPlanner:
         selection: str = "peak",
         top: int = TOP_GRASPS,
         threads: int | None = None,
+        width_scale: float = DEFAULT_WIDTH_SCALE,
     ) -> None:
         import torch
 
@@ -46,6 +53,8 @@ class LearnedPlanner:
 
         if selection not in SELECTIONS:
             raise ValueError(f"unknown selection '{selection}': valid are {', '.join(SELECTIONS)}")
+        if not width_scale > 0:
+            raise ValueError(f"width_scale must be positive, got {width_scale}")
         if model is None:
             if self.default_checkpoint is None:
                 raise ValueError("a learned planner needs model=PATH (--model)")
@@ -56,12 +65,13 @@ class LearnedPlanner:
         self.model, self.meta = load_checkpoint(self.path)
         self.selection = selection
         self.top = top
+        self.width_scale = float(width_scale)
 
     def maps(self, depth: np.ndarray):
         """The smoothed grasp maps of a depth image (H, W), metres (see ``GraspMaps``)."""
         from graspbench.learning.checkpoint import predict
 
-        return predict(self.model, self.meta, depth)
+        return predict(self.model, self.meta, depth).widened(self.width_scale)
 
     def plan(self, observation: Observation, rng: np.random.Generator) -> list[Grasp]:
         """The best grasps of the observation's depth image, best first."""

@@ -21,6 +21,8 @@ PEAK_MIN_DISTANCE_PX = 4
 """Local maxima closer than this to a better one are suppressed."""
 TOP_GRASPS = 5
 """Grasps a planner returns, best first (Top-5)."""
+DEFAULT_WIDTH_SCALE = 1.0
+"""Factor on the predicted width when a learned planner executes a grasp (1: as predicted)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,19 @@ class GraspMaps:
             angle=0.5 * np.arctan2(sin2.astype(np.float64), cos2.astype(np.float64)),
             width=np.clip(width_px.astype(np.float64), 0.0, MAX_WIDTH_PX),
         )
+
+    def widened(self, scale: float) -> GraspMaps:
+        """The same maps with every width multiplied by ``scale`` (clipped to the range).
+
+        Labels are tight (the pads just clear the object); a regressed width is their mean,
+        so a planner may open wider than predicted to tolerate its error.
+        """
+        if not scale > 0:
+            raise ValueError(f"width scale must be positive, got {scale}")
+        if scale == 1.0:
+            return self
+        width = np.clip(self.width * scale, 0.0, MAX_WIDTH_PX)
+        return GraspMaps(quality=self.quality, angle=self.angle, width=width)
 
     def grasp_at(self, row: int, col: int) -> Grasp:
         """The predicted grasp centred on pixel (row, col)."""
