@@ -110,13 +110,16 @@ def _train(args: argparse.Namespace) -> int:
             threads=args.threads,
             angle_weight=args.angle_weight,
             width_weight=args.width_weight,
+            physical_val_images=args.physical_val,
         )
     )
     meta = result.meta
     metrics = meta["metrics"]
     print(
         f"best epoch {metrics['epoch']}: val Top-1 {metrics['val_top1']:.3f}, "
-        f"Top-5 {metrics['val_top5']:.3f} on {metrics['val_images']} images; "
+        f"Top-5 {metrics['val_top5']:.3f} on {metrics['val_images']} images, "
+        f"width error {metrics['val_width_mae_px']:.2f} px, "
+        f"physical Top-1 {metrics['val_physical_top1']:.3f}; "
         f"{meta['total_seconds']:.0f} s in all"
     )
     print(f"checkpoint {args.out}, epoch log {log_path(args.out)}")
@@ -236,6 +239,14 @@ def _add_learning(commands) -> None:
     )
     train.add_argument("--no-augment", action="store_true", help="no random rotation and zoom")
     train.add_argument("--threads", type=_positive(1), help="torch CPU threads")
+    train.add_argument(
+        "--physical-val",
+        type=_positive(0),
+        default=0,
+        metavar="N",
+        help="after each epoch execute the best grasp of N validation images and keep the "
+        "checkpoint by that success rate instead of Top-1 (default: 0, off)",
+    )
     for term in ("angle", "width"):
         train.add_argument(
             f"--{term}-weight",

@@ -253,11 +253,16 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
     trained = subprocess.run(
         command
         + ["train", "--arch", "ggcnn2", "--loss", "imgmse", "--data", str(small_dataset),
-           "--labels-per-image", "4", "--epochs", "1", "--out", str(out)],
+           "--labels-per-image", "4", "--epochs", "1", "--physical-val", "1",
+           "--width-weight", "10", "--out", str(out)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert trained.returncode == 0, trained.stderr
-    assert "val Top-1" in trained.stdout and out.exists()
+    assert "val Top-1" in trained.stdout and "physical Top-1" in trained.stdout and out.exists()
+    _, meta = load_checkpoint(out)
+    assert meta["metrics"]["selected_by"] == "val_physical_top1"
+    assert 0.0 <= meta["metrics"]["val_physical_top1"] <= 1.0
+    assert meta["training"]["width_weight"] == 10.0
     evaluated = subprocess.run(
         command + ["evaluate", "--model", str(out), "--data", str(small_dataset),
                    "--physical", "1", "--samples", "4"],
@@ -265,6 +270,7 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
     )  # fmt: skip
     assert evaluated.returncode == 0, evaluated.stderr
     assert "Top-1" in evaluated.stdout and "physical: accuracy" in evaluated.stdout
+    assert "width error" in evaluated.stdout and "best grasp succeeded" in evaluated.stdout
     picture = tmp_path / "show.png"
     shown = subprocess.run(
         command + ["show", "--planner", "ggcnn2", "--model", str(out), "--objects", "primitives",

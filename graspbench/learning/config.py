@@ -43,6 +43,9 @@ class TrainArgs:
         val_images: Validate on at most this many of them each epoch (None: all).
         augment: Apply the random rotation and zoom.
         threads: Torch CPU threads (None: torch's default).
+        physical_val_images: After each epoch, also execute the best grasp of this many
+            validation images in their rebuilt scenes (physical Top-1), and keep the
+            checkpoint by that rate instead of Top-1 (0: off).
         angle_weight: Factor on the loss's angle term (the paper: 1).
         width_weight: Factor on the loss's width term (the paper: 1). The paper's width
             unit, 150 px, is the width range of its 300-px images; a gripper that opens to
@@ -64,6 +67,7 @@ class TrainArgs:
     val_images: int | None = None
     augment: bool = True
     threads: int | None = None
+    physical_val_images: int = 0
     angle_weight: float = 1.0
     width_weight: float = 1.0
 
@@ -80,5 +84,7 @@ class TrainArgs:
             raise TrainingError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
             raise TrainingError("epochs and batch size must be at least 1, lr positive")
+        if self.physical_val_images < 0:
+            raise TrainingError("physical_val_images must be at least 0")
         if not (self.angle_weight >= 0 and self.width_weight >= 0):
             raise TrainingError("loss weights must be non-negative numbers")

@@ -144,7 +144,7 @@ def physical_scores(
         model: The network.
         q_activation: Its quality activation.
         dataset: The validation images (their scenes are rebuilt from the stored seeds).
-        samples: Grasps per image.
+        samples: Grasps per image (0: only the best grasp is executed).
         seed: Seeds the uniform pixel draws (with each image's index).
         images: Use only the first this many images.
         width_scale: Factor on the predicted widths, as a planner's ``width_scale``.
@@ -177,10 +177,10 @@ def physical_scores(
             labeller.release()
     finally:
         env.close()
-    p, a = np.array(predicted), np.array(actual)
+    p, a = np.array(predicted, dtype=bool), np.array(actual, dtype=bool)
     tp = int((p & a).sum())
     return Physical(
-        accuracy=float((p == a).mean()),
+        accuracy=float((p == a).mean()) if len(a) else float("nan"),
         recall=tp / max(int(a.sum()), 1),
         precision=tp / max(int(p.sum()), 1),
         top1_success=float(np.mean(best_succeeded)) if best_succeeded else float("nan"),

@@ -2,7 +2,8 @@
 
 Adam, the paper's rotation-and-zoom augmentation, a fixed K-label choice per image, seeded
 shuffling and initialisation, validation Top-1/Top-5 after every epoch in ``<out>.csv``,
-and the best checkpoint (by validation Top-1) kept at ``out``.
+and the best checkpoint (by validation Top-1, or with ``physical_val_images`` by the share of
+validation images whose best grasp succeeds when executed) kept at ``out``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from graspbench.dataset.storage import load_dataset
 from graspbench.learning.checkpoint import manifest_hash, save_checkpoint
 from graspbench.learning.config import TrainArgs, TrainingError
 from graspbench.learning.data import GraspDataset
-from graspbench.learning.evaluate import top_k
+from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
 from graspbench.learning.models import (
     build_model,
@@ -37,6 +38,7 @@ LOG_COLUMNS = (
     "val_top5",
     "val_width_mae_px",
     "val_angle_mae_deg",
+    "val_physical_top1",
     "seconds",
     "best",
 )
@@ -139,10 +141,16 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                 bar.set_postfix(loss=f"{total / batches:.4f}")
             bar.close()
             scores = top_k(model, q_activation, val_set)
-            improved = scores.top1 > best
+            physical = float("nan")
+            if args.physical_val_images:
+                physical = physical_scores(
+                    model, q_activation, val_set, samples=0, images=args.physical_val_images
+                ).top1_success
+            score = physical if args.physical_val_images else scores.top1
+            improved = score > best
             elapsed = time.perf_counter() - started
             if improved:
-                best = scores.top1
+                best = score
                 meta["metrics"] = {
                     "epoch": epoch,
                     "train_loss": total / max(batches, 1),
@@ -150,7 +158,9 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                     "val_top5": scores.top5,
                     "val_width_mae_px": scores.width_mae_px,
                     "val_angle_mae_deg": scores.angle_mae_deg,
+                    "val_physical_top1": physical,
                     "val_images": scores.images,
+                    "selected_by": "val_physical_top1" if args.physical_val_images else "val_top1",
                 }
                 meta["seconds"] = elapsed
                 save_checkpoint(args.out, model, meta)
@@ -162,6 +172,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                     "val_top5": f"{scores.top5:.4f}",
                     "val_width_mae_px": f"{scores.width_mae_px:.3f}",
                     "val_angle_mae_deg": f"{scores.angle_mae_deg:.2f}",
+                    "val_physical_top1": f"{physical:.4f}",
                     "seconds": f"{elapsed:.1f}",
                     "best": int(improved),
                 }
