@@ -16,6 +16,7 @@ from graspbench.learning.config import (
     TrainArgs,
     TrainingError,
 )
+from graspbench.parallel import ExecutorError
 from graspbench.planners import PlannerError
 from graspbench.protocols.compare import ReportError
 from graspbench.protocols.runner import RunError
@@ -66,6 +67,7 @@ def _run(args: argparse.Namespace) -> int:
             args.resume,
             args.overwrite,
             planner_options=_planner_options(args),
+            executor=_executor(args),
         )
     except KeyboardInterrupt:
         print(
@@ -76,6 +78,28 @@ def _run(args: argparse.Namespace) -> int:
     print(summary.read_text(), end="")
     print(f"tables written to {out}")
     return 0
+
+
+def _executor(args: argparse.Namespace):
+    from graspbench.parallel import Executor
+
+    return Executor(kind=args.executor, workers=args.workers, ray_address=args.ray_address)
+
+
+def _add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the work runs: local processes (--workers) or a Ray cluster "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="with --executor ray: 'auto' or HOST:PORT of a running cluster; without it a "
+        "local Ray instance with --workers CPUs is started",
+    )
 
 
 def _planner_options(args: argparse.Namespace) -> dict:
@@ -384,7 +408,14 @@ def _dataset_generate(args: argparse.Namespace) -> int:
         recipe_fraction=args.recipe_fraction,
     )
     try:
-        generate_dataset(options, args.out, args.workers, args.resume, args.overwrite)
+        generate_dataset(
+            options,
+            args.out,
+            args.workers,
+            args.resume,
+            args.overwrite,
+            executor=_executor(args),
+        )
     except KeyboardInterrupt:
         print(
             f"graspbench: interrupted; finished shards are in {args.out}; --resume continues",
@@ -458,8 +489,12 @@ def _add_dataset(commands) -> None:
         "--seed", type=_positive(0), default=defaults.seed, help="base seed (default: 0)"
     )
     dataset.add_argument(
-        "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
+        "--workers",
+        type=_positive(1),
+        default=1,
+        help="worker processes, or Ray actors (default: 1)",
     )
+    _add_executor_arguments(dataset)
     dataset.add_argument("--out", type=Path, help="dataset folder to write")
     dataset.add_argument(
         "--image-size",
@@ -610,8 +645,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rounds", type=_positive(1), help="clutter-type: override the rounds")
     run.add_argument("--seed", type=_positive(0), help="override the protocol's base seed")
     run.add_argument(
-        "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
+        "--workers",
+        type=_positive(1),
+        default=1,
+        help="worker processes, or Ray actors (default: 1)",
     )
+    _add_executor_arguments(run)
     run.add_argument("--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/...)")
     run.add_argument("--model", type=Path, help="checkpoint for a learned planner (mlgsl, ggcnn2)")
     run.add_argument(
@@ -687,6 +726,7 @@ def main(argv: list[str] | None = None) -> int:
         DatasetError,
         CheckpointError,
         TrainingError,
+        ExecutorError,
     ) as exc:
         if args.debug:
             raise

@@ -1,17 +1,126 @@
-"""Seeded units of work over spawned worker processes (the protocol runner, the dataset).
+"""Seeded units of work over worker processes (the protocol runner, the dataset).
 
 Each unit of work is a pure function of its item, so results do not depend on how many
-workers compute them; they are yielded in item order for the driver to write.
+workers compute them, nor on the executor: they are yielded in item order for the driver
+to write. Two executors run them: ``local`` (spawned processes on this machine) and
+``ray`` (actors on a Ray cluster, or on a Ray instance started here).
 """
 
 from __future__ import annotations
 
+import io
 import multiprocessing
+import os
 import signal
-from collections.abc import Callable, Iterable, Iterator
+import tempfile
+import zipfile
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+EXECUTORS = ("local", "ray")
+RAY_INSTALL = "pip install 'graspbench[ray]'"
+"""How to get the optional Ray dependency."""
+RAY_TASK_RETRIES = 3
+"""A task whose Ray actor died (a lost node or process) is retried this many times."""
+RAY_ACTOR_RESTARTS = 3
+"""A Ray actor that died is restarted (its state rebuilt) this many times."""
+RAY_IN_FLIGHT = 2
+"""Tasks queued per Ray actor, so that an actor never waits for the driver."""
+
+
+SHIPPED_OBJECTS = "objects"
+"""Where shipped object sets are put in a Ray job's working directory."""
+SHIPPED_MODELS = "models"
+"""Where the default checkpoints are put in a Ray job's working directory."""
+SHIPPED_FILES = "files"
+"""Where other files named by options (a user's checkpoint) are put."""
+
+
+class ExecutorError(RuntimeError):
+    """An executor that cannot run (Ray missing, a cluster that cannot be reached)."""
+
+
+@dataclass(frozen=True)
+class Executor:
+    """Where units of work run.
+
+    Attributes:
+        kind: ``local`` (spawned processes here; 1 worker runs in this process) or ``ray``.
+        workers: Worker processes (local) or Ray actors, one CPU each.
+        ray_address: Ray only: ``auto`` or ``HOST:PORT`` of an existing cluster; None
+            starts a local Ray instance with ``workers`` CPUs (and stops it afterwards).
+    """
+
+    kind: str = "local"
+    workers: int = 1
+    ray_address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in EXECUTORS:
+            raise ExecutorError(f"unknown executor '{self.kind}': valid are {', '.join(EXECUTORS)}")
+        if self.workers < 1:
+            raise ExecutorError("workers must be at least 1")
+        if self.ray_address is not None and self.kind != "ray":
+            raise ExecutorError("--ray-address needs --executor ray")
+
+
+@dataclass(frozen=True)
+class Shipment:
+    """What workers need besides the installed package, and how they find it.
+
+    Attributes:
+        objects: The object set argument to hand to the workers.
+        options: Options (e.g. a planner's) with file paths rewritten for the workers.
+        files: Ray only: name -> local file or folder to upload.
+        env_vars: Ray only: environment of the workers.
+    """
+
+    objects: str
+    options: dict
+    files: dict
+    env_vars: dict
+
+
+def shipment(executor: Executor, objects: str, options: Mapping[str, Any] | None) -> Shipment:
+    """Prepare an object set and file-valued options for the executor's workers.
+
+    A local executor's workers read this machine's files, so nothing changes. For Ray, the
+    object set (a shipped set, or a folder), the default checkpoints and every option that
+    names an existing file (a ``--model`` checkpoint) are uploaded with the job through
+    Ray's object store (one zip archive), and the workers are pointed at their copies, so a
+    cluster node needs graspbench installed but no shared filesystem.
+
+    Args:
+        executor: Where the work runs.
+        objects: Object set name or folder.
+        options: Keyword options of a worker-side object (the planner), may be None.
+    """
+    from graspbench.planners.learned import MODELS_ENV, models_root
+    from graspbench.sim.objectsets import OBJECTS_ENV, SHIPPED_SETS, objects_root
+
+    options = dict(options or {})
+    if executor.kind == "local":
+        return Shipment(objects=objects, options=options, files={}, env_vars={})
+    files: dict[str, Path] = {}
+    env_vars = {OBJECTS_ENV: SHIPPED_OBJECTS, MODELS_ENV: SHIPPED_MODELS}
+    if objects in SHIPPED_SETS:
+        files[f"{SHIPPED_OBJECTS}/{objects}"] = objects_root() / objects
+    elif Path(objects).is_dir():
+        name = f"{SHIPPED_FILES}/objects/{Path(objects).resolve().name}"
+        files[name] = Path(objects)
+        objects = name
+    if models_root().is_dir():
+        files[SHIPPED_MODELS] = models_root()
+    for key, value in options.items():
+        if isinstance(value, str | Path) and Path(value).is_file():
+            name = f"{SHIPPED_FILES}/{key}/{Path(value).name}"
+            files[name] = Path(value)
+            options[key] = name
+    return Shipment(objects=objects, options=options, files=files, env_vars=env_vars)
 
 
 def unit_seed(seed: int, index: int) -> int:
@@ -30,19 +139,35 @@ def ordered_map(
     initargs: tuple,
     function: Callable[[Any], Any],
     items: Iterable[Any],
-    workers: int,
+    workers: int | Executor,
     finalizer: Callable[[], None] | None = None,
+    files: Mapping[str, Path] | None = None,
+    env_vars: Mapping[str, str] | None = None,
 ) -> Iterator[Any]:
-    """Yield ``function(item)`` for every item, in order, from ``workers`` processes.
+    """Yield ``function(item)`` for every item, in order, from the executor's workers.
 
     Args:
         initializer: Builds the per-process state (a simulator, a planner) once per worker.
-        initargs: Its arguments (picklable).
+        initargs: Its arguments (picklable); for Ray, paths in them must be those of a
+            :func:`shipment`, whose files and environment are passed below.
         function: The unit of work; it reads the state ``initializer`` built.
         items: Work items, in the order their results are wanted.
-        workers: Worker processes; 1 runs everything in this process.
-        finalizer: With one worker, called at the end to release the state.
+        workers: An :class:`Executor`, or a number of local worker processes; one local
+            worker runs everything in this process.
+        finalizer: With one local worker, called at the end to release the state.
+        files: Ray only: name -> local file or folder to upload for the workers.
+        env_vars: Ray only: environment variables of the workers.
+
+    Raises:
+        ExecutorError: Ray is not installed or its cluster cannot be reached.
     """
+    executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
+    if executor.kind == "ray":
+        yield from _ray_ordered_map(
+            initializer, initargs, function, items, executor, files or {}, env_vars or {}
+        )
+        return
+    workers = executor.workers
     if workers == 1:
         initializer(*initargs)
         try:
@@ -59,3 +184,126 @@ def ordered_map(
         except BaseException:
             pool.terminate()
             raise
+
+
+# --- Ray ----------------------------------------------------------------------------------
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ExecutorError(
+            f"--executor ray needs Ray, which is not installed: {RAY_INSTALL}"
+        ) from None
+    return ray
+
+
+class _RayWorker:
+    """A Ray actor holding one worker's state, built once by the initializer.
+
+    The shipped files arrive through the object store as one zip archive, unpacked into a
+    private folder that becomes the actor's working directory (so the relative paths of a
+    :class:`Shipment` resolve); its environment variables are set before the initializer.
+    """
+
+    def __init__(
+        self,
+        initializer: Callable[..., None],
+        initargs: tuple,
+        archive: bytes | None,
+        env_vars: Mapping[str, str],
+    ) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if archive is not None:
+            folder = Path(tempfile.mkdtemp(prefix="graspbench-worker-"))
+            with zipfile.ZipFile(io.BytesIO(archive)) as bundle:
+                bundle.extractall(folder)
+            os.chdir(folder)
+        os.environ.update(env_vars)
+        initializer(*initargs)
+
+    def run(self, function: Callable[[Any], Any], item: Any) -> Any:
+        return function(item)
+
+
+def _archive(files: Mapping[str, Path]) -> bytes | None:
+    """One zip archive (bytes) holding each file or folder under its name (None: nothing)."""
+    if not files:
+        return None
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as bundle:
+        for name, path in files.items():
+            path = Path(path)
+            members = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+            for member in members:
+                inner = Path(name) / member.relative_to(path) if path.is_dir() else Path(name)
+                bundle.write(member, inner.as_posix())
+    return buffer.getvalue()
+
+
+def _ray_ordered_map(
+    initializer: Callable[..., None],
+    initargs: tuple,
+    function: Callable[[Any], Any],
+    items: Iterable[Any],
+    executor: Executor,
+    files: Mapping[str, Path],
+    env_vars: Mapping[str, str],
+) -> Iterator[Any]:
+    ray = _import_ray()
+    started_here = False
+    actors: list = []
+    try:
+        if not ray.is_initialized():
+            try:
+                if executor.ray_address is None:
+                    ray.init(
+                        num_cpus=executor.workers, include_dashboard=False, logging_level="ERROR"
+                    )
+                else:
+                    ray.init(address=executor.ray_address, logging_level="ERROR")
+            except ConnectionError as exc:
+                raise ExecutorError(f"cannot reach the Ray cluster: {exc}") from None
+            started_here = True
+        archive = _archive(files)
+        shipped = ray.put(archive) if archive is not None else None
+        actor_class = ray.remote(
+            num_cpus=1, max_restarts=RAY_ACTOR_RESTARTS, max_task_retries=RAY_TASK_RETRIES
+        )(_RayWorker)
+        actors = [
+            actor_class.remote(initializer, initargs, shipped, dict(env_vars))
+            for _ in range(executor.workers)
+        ]
+        pending = iter(items)
+        queue: list = []  # (ObjectRef) in item order
+        next_actor = 0
+
+        def submit(count: int) -> None:
+            nonlocal next_actor
+            for _ in range(count):
+                try:
+                    item = next(pending)
+                except StopIteration:
+                    return
+                actor = actors[next_actor % len(actors)]
+                next_actor += 1
+                queue.append(actor.run.remote(function, item))
+
+        submit(len(actors) * RAY_IN_FLIGHT)
+        while queue:
+            ref = queue.pop(0)
+            try:
+                result = ray.get(ref)
+            except ray.exceptions.RayTaskError as exc:
+                cause = exc.cause if isinstance(exc.cause, BaseException) else None
+                if cause is not None:
+                    raise cause from None
+                raise
+            submit(1)
+            yield result
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+        if started_here:
+            ray.shutdown()

@@ -28,7 +28,7 @@ from graspbench.dataset.storage import (
     encode_depth,
     shard_name,
 )
-from graspbench.parallel import ordered_map, unit_seed
+from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objectsets import object_set
@@ -412,6 +412,7 @@ def generate_dataset(
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict:
     """Generate (or finish) a dataset in ``out``; its final manifest.
 
@@ -422,6 +423,8 @@ def generate_dataset(
         resume: Continue a dataset in ``out``, skipping its finished shards.
         overwrite: Replace a dataset in ``out``.
         progress: Show a progress bar with images and labels per second.
+        executor: Where the images are labelled (default: ``workers`` local processes); a
+            Ray executor gives the same arrays.
     """
     if workers < 1:
         raise DatasetError("workers must be at least 1")
@@ -441,8 +444,17 @@ def generate_dataset(
     start = time.perf_counter()
     seconds_before = float(manifest.get("seconds", 0.0))
     labels_now = attempts_now = 0
+    executor = executor or Executor(workers=workers)
+    ship = shipment(executor, options.objects, None)
     results = ordered_map(
-        _init_worker, (asdict(options),), label_image, todo, workers, _close_worker
+        _init_worker,
+        ({**asdict(options), "objects": ship.objects},),
+        label_image,
+        todo,
+        executor,
+        _close_worker,
+        files=ship.files,
+        env_vars=ship.env_vars,
     )
     try:
         for record in results:

@@ -7,6 +7,7 @@ smoothed quality map (local-maximum suppression), best first, or with
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,15 @@ from graspbench.planners.selection import (
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 """The shipped checkpoints (the repository's ``models/``)."""
+MODELS_ENV = "GRASPBENCH_MODELS"
+"""Environment variable naming another folder of default checkpoints (remote workers)."""
+
+
+def models_root() -> Path:
+    """The folder of the default checkpoints (``$GRASPBENCH_MODELS`` or ``MODELS_DIR``)."""
+    return Path(os.environ.get(MODELS_ENV, MODELS_DIR))
+
+
 DEFAULT_CHECKPOINTS = {"mlgsl": "mlgsl.pt", "ggcnn2": "ggcnn2.pt"}
 
 
@@ -32,7 +42,10 @@ class LearnedPlanner:
         model: Checkpoint path (default: the shipped checkpoint of this planner's name).
         selection: ``peak`` (default) or ``sample``.
         top: Grasps returned, best first.
-        threads: Torch CPU threads (None: torch's default).
+        threads: Torch CPU threads (None: torch's default). One by default: a reduction
+            split over more threads sums in another order, and a last-digit difference in a
+            width can change a grasp's physics, so results would depend on the core count
+            and the executor.
         width_scale: Factor on the predicted width of the executed grasps.
     """
 
@@ -44,7 +57,7 @@ class LearnedPlanner:
         model: str | Path | None = None,
         selection: str = "peak",
         top: int = TOP_GRASPS,
-        threads: int | None = None,
+        threads: int | None = 1,
         width_scale: float = DEFAULT_WIDTH_SCALE,
     ) -> None:
         import torch
@@ -58,7 +71,7 @@ class LearnedPlanner:
         if model is None:
             if self.default_checkpoint is None:
                 raise ValueError("a learned planner needs model=PATH (--model)")
-            model = MODELS_DIR / self.default_checkpoint
+            model = models_root() / self.default_checkpoint
         if threads:
             torch.set_num_threads(threads)
         self.path = Path(model)

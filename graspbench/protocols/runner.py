@@ -21,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from graspbench.grasp import Grasp
-from graspbench.parallel import ordered_map, unit_seed
+from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
 from graspbench.planners import Observation, load_planner
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
@@ -281,6 +281,7 @@ def run_protocol(
     overwrite: bool = False,
     progress: bool = True,
     planner_options: dict | None = None,
+    executor: Executor | None = None,
 ) -> Path:
     """Run every unit of ``protocol`` with ``planner`` and write the tables into ``out``.
 
@@ -294,6 +295,8 @@ def run_protocol(
         progress: Show a progress bar.
         planner_options: Keyword arguments of the planner (e.g. ``{"model": path}``),
             recorded in ``config.json``.
+        executor: Where the units run (default: ``workers`` local processes). A Ray
+            executor gives the same tables; the files the workers need travel with it.
 
     Returns:
         The path of ``summary.csv``.
@@ -319,7 +322,8 @@ def run_protocol(
             disable=None if progress else True,
             desc=f"{protocol.name} / {planner}",
         )
-        for rows in _results(protocol, planner, todo, workers, planner_options):
+        executor = executor or Executor(workers=workers)
+        for rows in _results(protocol, planner, todo, executor, planner_options):
             writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
             handle.flush()
             bar.update(1)
@@ -331,15 +335,18 @@ def _results(
     protocol: Protocol,
     planner: str,
     todo: list[Unit],
-    workers: int,
+    executor: Executor,
     planner_options: dict | None = None,
 ):
-    """Rows of each unit, in index order, from ``workers`` processes (or this one)."""
+    """Rows of each unit, in index order, from the executor's workers (or this process)."""
+    ship = shipment(executor, protocol.objects, planner_options)
     return ordered_map(
         _init_worker,
-        (protocol.as_dict(), planner, planner_options),
+        ({**protocol.as_dict(), "objects": ship.objects}, planner, ship.options),
         run_unit,
         todo,
-        workers,
+        executor,
         finalizer=lambda: _WORKER["env"].close(),
+        files=ship.files,
+        env_vars=ship.env_vars,
     )

@@ -1,0 +1,109 @@
+"""The Ray executor: the same tables and arrays as the local one, errors with their seeds.
+
+Needs the optional extra (``pip install -e '.[ray]'``, which CI installs); skipped without
+it. One local Ray instance with 2 CPUs serves the whole module.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+from conftest import ISOLATED
+from test_protocols import TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
+
+from graspbench.dataset.generate import generate_dataset
+from graspbench.dataset.storage import load_dataset
+from graspbench.learning.checkpoint import save_checkpoint
+from graspbench.learning.losses import Q_ACTIVATION
+from graspbench.learning.models import build_model
+from graspbench.parallel import Executor, ExecutorError, ordered_map
+from graspbench.protocols.runner import RunError, run_protocol
+from graspbench.protocols.spec import load_protocol
+
+ray = pytest.importorskip("ray")
+
+RAY = Executor(kind="ray", workers=2)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def ray_instance():
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+    yield
+    ray.shutdown()
+
+
+def _both(protocol, planner, tmp_path, options=None):
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    run_protocol(protocol, planner, local, workers=2, progress=False, planner_options=options)
+    run_protocol(protocol, planner, remote, progress=False, planner_options=options, executor=RAY)
+    return local, remote
+
+
+def test_clutter_run_on_ray_equals_the_local_run(tmp_path):
+    (tmp_path / "tiny_clutter.toml").write_text(TINY_CLUTTER)
+    local, remote = _both(load_protocol(tmp_path / "tiny_clutter.toml"), "random", tmp_path)
+    assert rows_without_timing(local) == rows_without_timing(remote)
+    assert (local / "summary.csv").read_text().split(",")[:6] == (
+        remote / "summary.csv"
+    ).read_text().split(",")[:6]
+
+
+def test_shipped_objects_and_checkpoint_reach_the_ray_workers(tmp_path):
+    # The household meshes and the default mlgsl checkpoint travel with the job.
+    protocol = load_protocol("ci").with_overrides(trials_per_object=1)
+    local, remote = _both(protocol, "mlgsl", tmp_path)
+    rows = rows_without_timing(remote)
+    assert len(rows) == 18 and rows == rows_without_timing(local)
+
+
+def test_a_failing_ray_task_names_its_trial_and_seed(tmp_path):
+    model = build_model("fcn")
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.fill_(float("nan"))
+    path = tmp_path / "nan.pt"
+    meta = {"arch": "fcn", "sam": "none", "loss": "mlgsl", "q_activation": Q_ACTIVATION["mlgsl"]}
+    save_checkpoint(path, model, meta)
+    (tmp_path / "tiny_isolated.toml").write_text(TINY_ISOLATED)
+    protocol = load_protocol(tmp_path / "tiny_isolated.toml")
+    with pytest.raises(
+        RunError, match=r"trial/round 0 \(seed \d+\) failed: ValueError: .*non-finite"
+    ):
+        run_protocol(
+            protocol,
+            "learned",
+            tmp_path / "run",
+            progress=False,
+            planner_options={"model": str(path)},
+            executor=RAY,
+        )
+
+
+def test_dataset_on_ray_equals_the_local_dataset(tmp_path):
+    generate_dataset(ISOLATED, tmp_path / "local", workers=1, progress=False)
+    generate_dataset(ISOLATED, tmp_path / "ray", progress=False, executor=RAY)
+    one, two = load_dataset(tmp_path / "local"), load_dataset(tmp_path / "ray")
+    for name, array in one.arrays.items():
+        np.testing.assert_array_equal(array, two.arrays[name], err_msg=name)
+
+
+def test_items_come_back_in_order_from_ray_actors():
+    # Builtins, so that the workers can unpickle them without importing this test module.
+    results = list(ordered_map(int, (), abs, range(-5, 6), RAY))
+    assert results == [abs(i) for i in range(-5, 6)]
+
+
+def test_without_ray_the_executor_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ExecutorError, match=r"pip install 'graspbench\[ray\]'"):
+        list(ordered_map(int, (), abs, range(2), RAY))
+
+
+def test_bad_executor_settings_are_refused():
+    with pytest.raises(ExecutorError, match="unknown executor"):
+        Executor(kind="dask")
+    with pytest.raises(ExecutorError, match="needs --executor ray"):
+        Executor(kind="local", ray_address="auto")
