@@ -178,11 +178,16 @@ def _evaluate(args: argparse.Namespace) -> int:
             images=args.physical,
             width_scale=args.width_scale,
         )
+        if phys.grasps:
+            print(
+                f"physical: accuracy {phys.accuracy:.3f}, recall {phys.recall:.3f}, precision "
+                f"{phys.precision:.3f} over {phys.grasps} executed grasps on {phys.images} "
+                f"images ({phys.successes} succeeded)"
+            )
+        best = round(phys.top1_success * phys.images)
         print(
-            f"physical: accuracy {phys.accuracy:.3f}, recall {phys.recall:.3f}, precision "
-            f"{phys.precision:.3f} over {phys.grasps} executed grasps on {phys.images} images "
-            f"({phys.successes} succeeded); best grasp succeeded on "
-            f"{phys.top1_success:.3f} of the images"
+            f"physical Top-1: the best grasp succeeded on {best}/{phys.images} images "
+            f"({phys.top1_success:.3f})"
         )
     return 0
 
@@ -299,9 +304,10 @@ def _add_learning(commands) -> None:
     )
     evaluate.add_argument(
         "--samples",
-        type=_positive(1),
+        type=_positive(0),
         default=100,
-        help="uniformly sampled grasps executed per image (default: 100)",
+        help="uniformly sampled grasps executed per image; 0 executes only the best grasp "
+        "(default: 100)",
     )
     evaluate.add_argument("--threads", type=_positive(1), help="torch CPU threads")
     evaluate.add_argument(

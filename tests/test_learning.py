@@ -270,7 +270,7 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
     )  # fmt: skip
     assert evaluated.returncode == 0, evaluated.stderr
     assert "Top-1" in evaluated.stdout and "physical: accuracy" in evaluated.stdout
-    assert "width error" in evaluated.stdout and "best grasp succeeded" in evaluated.stdout
+    assert "width error" in evaluated.stdout and "physical Top-1" in evaluated.stdout
     picture = tmp_path / "show.png"
     shown = subprocess.run(
         command + ["show", "--planner", "ggcnn2", "--model", str(out), "--objects", "primitives",
