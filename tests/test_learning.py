@@ -202,11 +202,14 @@ def test_learned_planner_returns_legal_grasps_best_first(tmp_path, small_dataset
             assert 0 <= g.u < depth.shape[1] and 0 <= g.v < depth.shape[0]
             assert -math.pi / 2 <= g.angle <= math.pi / 2 and 0 <= g.width <= 150
     rng = np.random.default_rng(0)
-    plain = load_planner("ggcnn2", {"model": str(path)}).plan(Observation(depth, {}), rng)
+    as_predicted = {"model": str(path), "width_scale": 1.0}
+    plain = load_planner("ggcnn2", as_predicted).plan(Observation(depth, {}), rng)
     wide = load_planner("ggcnn2", {"model": str(path), "width_scale": 1.5})
     for a, b in zip(plain, wide.plan(Observation(depth, {}), rng), strict=True):
         assert (a.u, a.v, a.angle) == (b.u, b.v, b.angle)
         assert b.width == pytest.approx(min(1.5 * a.width, 150.0))
+    assert load_planner("ggcnn2", {"model": str(path)}).width_scale == 2.0
+    assert load_planner("learned", {"model": str(path)}).width_scale == 1.0
     with pytest.raises(PlannerError, match="width_scale must be positive"):
         load_planner("ggcnn2", {"model": str(path), "width_scale": 0.0})
 

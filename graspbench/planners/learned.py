@@ -46,11 +46,13 @@ class LearnedPlanner:
             split over more threads sums in another order, and a last-digit difference in a
             width can change a grasp's physics, so results would depend on the core count
             and the executor.
-        width_scale: Factor on the predicted width of the executed grasps.
+        width_scale: Factor on the predicted width of the executed grasps (None: the
+            planner's ``default_width_scale``).
     """
 
     name = "learned"
     default_checkpoint: str | None = None
+    default_width_scale: float = DEFAULT_WIDTH_SCALE
 
     def __init__(
         self,
@@ -58,7 +60,7 @@ class LearnedPlanner:
         selection: str = "peak",
         top: int = TOP_GRASPS,
         threads: int | None = 1,
-        width_scale: float = DEFAULT_WIDTH_SCALE,
+        width_scale: float | None = None,
     ) -> None:
         import torch
 
@@ -66,6 +68,8 @@ class LearnedPlanner:
 
         if selection not in SELECTIONS:
             raise ValueError(f"unknown selection '{selection}': valid are {', '.join(SELECTIONS)}")
+        if width_scale is None:
+            width_scale = self.default_width_scale
         if not width_scale > 0:
             raise ValueError(f"width_scale must be positive, got {width_scale}")
         if model is None:
@@ -97,6 +101,9 @@ class MLGSLPlanner(LearnedPlanner):
 
     name = "mlgsl"
     default_checkpoint = DEFAULT_CHECKPOINTS["mlgsl"]
+    default_width_scale = 1.3
+    """Chosen on the validation images (see the model card): the smallest scale whose
+    physical Top-1 equals the best of 1, 1.15, 1.3, 1.5 and 2."""
 
 
 class GGCNN2Planner(LearnedPlanner):
@@ -104,3 +111,5 @@ class GGCNN2Planner(LearnedPlanner):
 
     name = "ggcnn2"
     default_checkpoint = DEFAULT_CHECKPOINTS["ggcnn2"]
+    default_width_scale = 2.0
+    """Chosen on the validation images as for ``mlgsl`` (see the model card)."""
