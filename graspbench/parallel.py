@@ -200,30 +200,32 @@ def _import_ray():
 
 
 class _RayWorker:
-    """A Ray actor holding one worker's state, built once by the initializer.
+    """A Ray actor holding one worker's state, built by the initializer before its first task.
 
-    The shipped files arrive through the object store as one zip archive, unpacked into a
-    private folder that becomes the actor's working directory (so the relative paths of a
-    :class:`Shipment` resolve); its environment variables are set before the initializer.
+    The setup (initializer, its arguments, the shipped files as one zip archive and the
+    environment) arrives through the object store with each task and is used once: a
+    restarted actor (after a lost process or node) builds its state again from it. The
+    archive is unpacked into a private folder that becomes the actor's working directory,
+    so the relative paths of a :class:`Shipment` resolve.
     """
 
-    def __init__(
-        self,
-        initializer: Callable[..., None],
-        initargs: tuple,
-        archive: bytes | None,
-        env_vars: Mapping[str, str],
-    ) -> None:
+    def __init__(self) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if archive is not None:
-            folder = Path(tempfile.mkdtemp(prefix="graspbench-worker-"))
-            with zipfile.ZipFile(io.BytesIO(archive)) as bundle:
-                bundle.extractall(folder)
-            os.chdir(folder)
-        os.environ.update(env_vars)
-        initializer(*initargs)
+        self.ready = False
 
-    def run(self, function: Callable[[Any], Any], item: Any) -> Any:
+    def run(self, setup: list, function: Callable[[Any], Any], item: Any) -> Any:
+        if not self.ready:
+            import ray
+
+            initializer, initargs, archive, env_vars = ray.get(setup[0])
+            if archive is not None:
+                folder = Path(tempfile.mkdtemp(prefix="graspbench-worker-"))
+                with zipfile.ZipFile(io.BytesIO(archive)) as bundle:
+                    bundle.extractall(folder)
+                os.chdir(folder)
+            os.environ.update(env_vars)
+            initializer(*initargs)
+            self.ready = True
         return function(item)
 
 
@@ -266,15 +268,13 @@ def _ray_ordered_map(
             except ConnectionError as exc:
                 raise ExecutorError(f"cannot reach the Ray cluster: {exc}") from None
             started_here = True
-        archive = _archive(files)
-        shipped = ray.put(archive) if archive is not None else None
+        # Wrapped in a list so that Ray hands the reference itself to the actor, which
+        # fetches the setup once.
+        setup = [ray.put((initializer, initargs, _archive(files), dict(env_vars)))]
         actor_class = ray.remote(
             num_cpus=1, max_restarts=RAY_ACTOR_RESTARTS, max_task_retries=RAY_TASK_RETRIES
         )(_RayWorker)
-        actors = [
-            actor_class.remote(initializer, initargs, shipped, dict(env_vars))
-            for _ in range(executor.workers)
-        ]
+        actors = [actor_class.remote() for _ in range(executor.workers)]
         pending = iter(items)
         queue: list = []  # (ObjectRef) in item order
         next_actor = 0
@@ -288,7 +288,7 @@ def _ray_ordered_map(
                     return
                 actor = actors[next_actor % len(actors)]
                 next_actor += 1
-                queue.append(actor.run.remote(function, item))
+                queue.append(actor.run.remote(setup, function, item))
 
         submit(len(actors) * RAY_IN_FLIGHT)
         while queue:
@@ -303,7 +303,8 @@ def _ray_ordered_map(
             submit(1)
             yield result
     finally:
-        for actor in actors:
-            ray.kill(actor)
         if started_here:
-            ray.shutdown()
+            ray.shutdown()  # stops the actors with the instance, without retry messages
+        else:
+            for actor in actors:
+                ray.kill(actor, no_restart=True)

@@ -6,7 +6,10 @@ it. One local Ray instance with 2 CPUs serves the whole module.
 
 from __future__ import annotations
 
+import functools
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,6 +97,25 @@ def test_items_come_back_in_order_from_ray_actors():
     # Builtins, so that the workers can unpickle them without importing this test module.
     results = list(ordered_map(int, (), abs, range(-5, 6), RAY))
     assert results == [abs(i) for i in range(-5, 6)]
+
+
+def _die_once(folder: str, item: int) -> int:
+    """Kill this worker process the first time item 3 comes, as a lost node would."""
+    marker = Path(folder) / "died"
+    if item == 3 and not marker.exists():
+        marker.write_text("once")
+        os._exit(1)
+    return 2 * item
+
+
+def test_a_lost_worker_is_restarted_and_its_task_retried(tmp_path):
+    import ray.cloudpickle
+
+    # This module is not importable on the workers: send the function by value.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    work = functools.partial(_die_once, str(tmp_path))
+    assert list(ordered_map(int, (), work, range(8), RAY)) == [2 * i for i in range(8)]
+    assert (tmp_path / "died").exists()
 
 
 def test_without_ray_the_executor_says_how_to_install_it(monkeypatch):
