@@ -226,6 +226,8 @@ def test_a_tiny_model_overfits_four_images(tmp_path, small_dataset):
         lr=3e-3,
         augment=False,
         val_fraction=0.0,
+        # Fixed, so that the result does not depend on which tests set torch's threads.
+        threads=2,
     )
     # val_fraction 0: the validation split is empty, so score the training images directly.
     with pytest.raises(Exception, match="no image"):
