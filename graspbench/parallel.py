@@ -12,6 +12,7 @@ import io
 import multiprocessing
 import os
 import signal
+import socket
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -28,6 +29,8 @@ RAY_TASK_RETRIES = 3
 """A task whose Ray actor died (a lost node or process) is retried this many times."""
 RAY_ACTOR_RESTARTS = 3
 """A Ray actor that died is restarted (its state rebuilt) this many times."""
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""How long a cluster address may take to accept a connection before the run is refused."""
 RAY_IN_FLIGHT = 2
 """Tasks queued per Ray actor, so that an actor never waits for the driver."""
 
@@ -58,6 +61,34 @@ class Executor:
     kind: str = "local"
     workers: int = 1
     ray_address: str | None = None
+
+    def require(self) -> None:
+        """Fail now, before any file is written, if this executor cannot run here.
+
+        Raises:
+            ExecutorError: ``ray`` without Ray installed, no cluster found for ``auto``,
+                or a ``HOST:PORT`` address that does not accept a connection within
+                RAY_CONNECT_TIMEOUT_S (Ray itself would keep retrying).
+        """
+        if self.kind != "ray":
+            return
+        ray = _import_ray()
+        address = self.ray_address
+        if address is None or ray.is_initialized():
+            return
+        if address != "auto":
+            host, _, port = address.removeprefix("ray://").rpartition(":")
+            if not host or not port.isdigit():
+                raise ExecutorError(f"--ray-address '{address}' is not 'auto' or HOST:PORT")
+            try:
+                socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+            except OSError as exc:
+                raise ExecutorError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+        # Join the cluster now; the run then uses this connection.
+        try:
+            ray.init(address=address, logging_level="ERROR")
+        except ConnectionError as exc:
+            raise ExecutorError(f"cannot reach the Ray cluster: {exc}") from None
 
     def __post_init__(self) -> None:
         if self.kind not in EXECUTORS:

@@ -118,10 +118,16 @@ def test_a_lost_worker_is_restarted_and_its_task_retried(tmp_path):
     assert (tmp_path / "died").exists()
 
 
-def test_without_ray_the_executor_says_how_to_install_it(monkeypatch):
+def test_without_ray_the_executor_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ExecutorError, match=r"pip install 'graspbench\[ray\]'"):
         list(ordered_map(int, (), abs, range(2), RAY))
+    # Before any file is written.
+    with pytest.raises(ExecutorError, match="not installed"):
+        run_protocol(load_protocol("ci"), "random", tmp_path / "run", executor=RAY)
+    with pytest.raises(ExecutorError, match="not installed"):
+        generate_dataset(ISOLATED, tmp_path / "data", progress=False, executor=RAY)
+    assert not (tmp_path / "run").exists() and not (tmp_path / "data").exists()
 
 
 def test_bad_executor_settings_are_refused():
@@ -129,3 +135,17 @@ def test_bad_executor_settings_are_refused():
         Executor(kind="dask")
     with pytest.raises(ExecutorError, match="needs --executor ray"):
         Executor(kind="local", ray_address="auto")
+
+
+def test_an_unreachable_cluster_is_refused_before_any_file(tmp_path):
+    unreachable = Executor(kind="ray", ray_address="127.0.0.1:1")
+    # The module's instance is running; a run that names another cluster must not use it.
+    ray.shutdown()
+    try:
+        with pytest.raises(ExecutorError, match="cannot reach the Ray cluster at 127.0.0.1:1"):
+            run_protocol(load_protocol("ci"), "random", tmp_path / "run", executor=unreachable)
+        with pytest.raises(ExecutorError, match="not 'auto' or HOST:PORT"):
+            Executor(kind="ray", ray_address="nowhere").require()
+        assert not (tmp_path / "run").exists()
+    finally:
+        ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")

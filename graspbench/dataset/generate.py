@@ -428,6 +428,8 @@ def generate_dataset(
     """
     if workers < 1:
         raise DatasetError("workers must be at least 1")
+    executor = executor or Executor(workers=workers)
+    executor.require()
     manifest = prepare_output(out, options, resume, overwrite)
     done = {entry["first"] // options.shard_size for entry in manifest["shards"]}
     _write_json(out / MANIFEST, manifest)
@@ -444,7 +446,6 @@ def generate_dataset(
     start = time.perf_counter()
     seconds_before = float(manifest.get("seconds", 0.0))
     labels_now = attempts_now = 0
-    executor = executor or Executor(workers=workers)
     ship = shipment(executor, options.objects, None)
     results = ordered_map(
         _init_worker,

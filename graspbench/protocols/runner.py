@@ -305,6 +305,8 @@ def run_protocol(
     # or corrupt checkpoint), or a bad object set.
     load_planner(planner, planner_options)
     object_set(protocol.objects)
+    executor = executor or Executor(workers=workers)
+    executor.require()
     units = units_of(protocol)
     done = prepare_output(out, config_of(protocol, planner, planner_options), resume, overwrite)
     todo = [unit for unit in units if unit.index not in done]
@@ -322,7 +324,6 @@ def run_protocol(
             disable=None if progress else True,
             desc=f"{protocol.name} / {planner}",
         )
-        executor = executor or Executor(workers=workers)
         for rows in _results(protocol, planner, todo, executor, planner_options):
             writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
             handle.flush()
