@@ -349,7 +349,9 @@ def _add_learning(commands) -> None:
         help="learned planners: peak of Q (default) or sampling by Q",
     )
     show.add_argument(
-        "--width-scale", type=float, help="learned planners: factor on the predicted width"
+        "--width-scale",
+        type=float,
+        help="learned planners: factor on the predicted width (default: the planner's)",
     )
     show.add_argument("--out", type=Path, required=True, help="PNG file to write")
     show.set_defaults(handler=_show)
@@ -667,7 +669,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--width-scale",
         type=float,
-        help="learned planners: open this many times the predicted width (default: 1)",
+        help="learned planners: open this many times the predicted width (default: the "
+        "planner's, chosen on validation images: mlgsl 1.5, ggcnn2 2.0)",
     )
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue an interrupted run")
