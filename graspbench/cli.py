@@ -312,7 +312,7 @@ def _add_learning(commands) -> None:
     evaluate.add_argument("--threads", type=_positive(1), help="torch CPU threads")
     evaluate.add_argument(
         "--width-scale",
-        type=float,
+        type=_positive_float,
         default=1.0,
         help="physical scores: open this many times the predicted width (default: 1)",
     )
@@ -350,7 +350,7 @@ def _add_learning(commands) -> None:
     )
     show.add_argument(
         "--width-scale",
-        type=float,
+        type=_positive_float,
         help="learned planners: factor on the predicted width (default: the planner's)",
     )
     show.add_argument("--out", type=Path, required=True, help="PNG file to write")
@@ -450,6 +450,16 @@ def _fraction(text: str) -> float:
         raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"{value} is not in [0, 1]")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive")
     return value
 
 
@@ -668,7 +678,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--width-scale",
-        type=float,
+        type=_positive_float,
         help="learned planners: open this many times the predicted width (default: the "
         "planner's, chosen on validation images: mlgsl 1.5, ggcnn2 2.0)",
     )

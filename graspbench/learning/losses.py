@@ -111,6 +111,14 @@ def log_selection_probability(raw_q: torch.Tensor, labels: torch.Tensor) -> torc
     return log_q.gather(1, label_pixels(labels, height, width)) - log_total
 
 
+def _mlgsl_terms(
+    maps: dict[str, torch.Tensor], labels: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-label (B, K) -log P(p_i | Q) and the angle and width squared errors."""
+    angle, width = _regression_terms(_at_labels(maps, labels), labels)
+    return -log_selection_probability(maps["q"], labels), angle, width
+
+
 def mlgsl_loss(
     maps: dict[str, torch.Tensor],
     labels: torch.Tensor,
@@ -121,9 +129,7 @@ def mlgsl_loss(
 
     Unlabelled pixels enter only through the normaliser of P.
     """
-    at = _at_labels(maps, labels)
-    angle, width = _regression_terms(at, labels)
-    nll = -log_selection_probability(maps["q"], labels)
+    nll, angle, width = _mlgsl_terms(maps, labels)
     return _masked_image_mean(nll + weights.angle * angle + weights.width * width, mask)
 
 
@@ -134,9 +140,7 @@ def mlgsl_log_loss(
     weights: LossWeights = PAPER_WEIGHTS,
 ) -> torch.Tensor:
     """MLGSL+Log: sum over labels of -log P(p_i | Q) + log MSE(phi_i) + log MSE(w_i)."""
-    at = _at_labels(maps, labels)
-    angle, width = _regression_terms(at, labels)
-    nll = -log_selection_probability(maps["q"], labels)
+    nll, angle, width = _mlgsl_terms(maps, labels)
     per_label = (
         nll
         + weights.angle * torch.log(angle + LOG_MSE_EPS)
