@@ -18,7 +18,7 @@ from graspbench.dataset.generate import (
     make_env,
     rebuild,
 )
-from graspbench.dataset.labeller import Labeller
+from graspbench.dataset.labeller import Labeller, depth_candidates
 from graspbench.dataset.storage import (
     MANIFEST,
     DatasetError,
@@ -27,9 +27,11 @@ from graspbench.dataset.storage import (
     load_dataset,
     shard_name,
 )
+from graspbench.envs.planar_grasp import PlanarGraspEnv
 from graspbench.grasp import Grasp, lift_grasp
 from graspbench.learning.augment import Transform, transform_image, transform_labels
 from graspbench.learning.data import GraspDataset, choose_labels, split_indices
+from graspbench.sim.camera import Camera, CameraIntrinsics
 
 CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=2)
 
@@ -61,12 +63,9 @@ def _replay(options: DatasetOptions, root) -> list[tuple[int, int]]:
             ok = 0
             for u, v, phi, w in data.labels(i):
                 grasp = Grasp(float(u), float(v), float(phi), float(w))
-                world_grasp = lift_grasp(grasp, obs["depth"], env.camera)
-                target = labeller.target_of(grasp)
-                assert world_grasp is not None and target is not None
-                held, _ = labeller.screen(world_grasp, target)
-                labeller.restore()
-                ok += held
+                assert lift_grasp(grasp, obs["depth"], env.camera) is not None
+                assert labeller.target_of(grasp) is not None
+                ok += labeller.attempt(grasp)
             labeller.release()
             outcomes.append((ok, len(data.labels(i))))
     finally:
@@ -141,6 +140,13 @@ def test_resume_rewrites_only_missing_shards(isolated, tmp_path):
         generate_dataset(ISOLATED, tmp_path, progress=False)
     with pytest.raises(DatasetError, match="other options"):
         generate_dataset(replace(ISOLATED, seed=4), tmp_path, resume=True, progress=False)
+    manifest_path = tmp_path / MANIFEST
+    manifest = json.loads(manifest_path.read_text())
+    older = {key: value for key, value in manifest.items() if key != "labeller"}
+    manifest_path.write_text(json.dumps(older))
+    with pytest.raises(DatasetError, match="labeller version 1"):
+        generate_dataset(ISOLATED, tmp_path, resume=True, progress=False)
+    manifest_path.write_text(json.dumps(manifest))
     generate_dataset(ISOLATED, tmp_path, resume=True, progress=False)
     assert (tmp_path / shard_name(0)).stat().st_mtime_ns == kept
     for name, array in load_dataset(isolated).arrays.items():
@@ -304,3 +310,57 @@ def test_recipe_fraction_is_checked():
         from graspbench.sim.objectsets import object_set
 
         chosen_object(replace(ISOLATED, recipe_fraction=1.0), 0, object_set("primitives"))
+
+
+def test_depth_sampler_proposes_grasps_on_objects_flatter_than_the_overshoot():
+    # A 7 mm tall plate: fingertips 1 cm below its top stop on the table, as in a trial.
+    camera = Camera(CameraIntrinsics.for_view(SMALL_IMAGE_PX, SMALL_IMAGE_PX))
+    table_depth = float(camera.position[2])
+    depth = np.full((SMALL_IMAGE_PX, SMALL_IMAGE_PX), table_depth)
+    plate = (slice(28, 36), slice(20, 44))
+    depth[plate] = table_depth - 0.007
+    grasps = depth_candidates(depth, camera, np.random.default_rng(0), 20)
+    assert len(grasps) == 20
+    # A centre midway between the pads can round off a corner of the plate: then it is
+    # not on the object and the labeller skips it.
+    on_plate = [depth[camera.pixel_index(g.u, g.v)] < table_depth for g in grasps]
+    assert sum(on_plate) >= 18
+    for grasp in grasps:
+        for side in (-1, 1):
+            pad_u, pad_v = np.array([grasp.u, grasp.v]) + side * grasp.axis * grasp.width / 2
+            row, col = camera.pixel_index(pad_u, pad_v)
+            assert depth[row, col] == table_depth
+
+
+# Trials of the isolated household protocol (mlgsl at its default width scale): object,
+# seed, executed grasp (u, v px; angle rad; width px) and whether the trial succeeded. The
+# bowls tilt as they are lifted by the rim; the helmet is lifted by its rim; the cup lies on
+# its side and slips out of a grasp on its upper half.
+BENCHMARK_TRIALS = [
+    ("bowl", 3234523449, (58.0, 46.0, 0.206533, 30.102871), True),
+    ("bowl", 1708176455, (74.0, 94.0, 1.211999, 51.766817), False),
+    ("helmet", 2848575681, (62.0, 36.0, 0.184233, 33.034455), True),
+    ("cup", 263501404, (67.0, 40.0, -0.149676, 36.637693), False),
+]
+
+
+@pytest.fixture(scope="module")
+def household_env():
+    env = PlanarGraspEnv(
+        objects="household", noise=True, observation_keys=("depth", "segmentation")
+    )
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("name, seed, values, succeeded", BENCHMARK_TRIALS)
+def test_labeller_judges_a_grasp_as_the_benchmark_does(
+    household_env, name, seed, values, succeeded
+):
+    obs, _ = household_env.reset(seed=seed, options={"object": name})
+    labeller = Labeller.for_observation(household_env, obs)
+    labelled = labeller.attempt(Grasp(*values))
+    labeller.release()
+    _, reward, *_ = household_env.step(np.array(values, dtype=np.float32))
+    assert labelled == succeeded
+    assert reward == float(succeeded)

@@ -220,7 +220,9 @@ def test_a_tiny_model_overfits_four_images(tmp_path, small_dataset):
         out=tmp_path / "tiny.pt",
         arch="fcn",
         loss="mlgsl",
-        labels_per_image=None,
+        # One label per image: with several, the smoothed peak of Q can fall between two
+        # labelled pixels, where the width and angle heads were never trained.
+        labels_per_image=1,
         epochs=300,
         batch_size=4,
         lr=3e-3,

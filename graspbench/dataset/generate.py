@@ -18,7 +18,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
+from graspbench.dataset.labeller import (
+    LABELLER_VERSION,
+    LabelConfig,
+    Labeller,
+    draw_candidates,
+)
 from graspbench.dataset.storage import (
     DEPTH_FORMATS,
     FORMAT_VERSION,
@@ -354,11 +359,17 @@ def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: 
             raise DatasetError(f"{manifest_path}: unreadable manifest ({exc})") from None
         if manifest.get("options") != asdict(options):
             raise DatasetError(f"{out} holds a dataset with other options; cannot resume it")
+        if manifest.get("labeller", 1) != LABELLER_VERSION:
+            raise DatasetError(
+                f"{out} was labelled by labeller version {manifest.get('labeller', 1)}, this "
+                f"is version {LABELLER_VERSION}; cannot resume it (use --overwrite)"
+            )
         manifest["shards"] = [s for s in manifest.get("shards", []) if (out / s["file"]).exists()]
         return manifest
     specs = object_set(options.objects)
     return {
         "format": FORMAT_VERSION,
+        "labeller": LABELLER_VERSION,
         "options": asdict(options),
         "versions": package_versions(),
         "object_names": [spec.name for spec in specs],

@@ -6,18 +6,23 @@ judged in up to three stages, each from the scene's saved state (``restoreState`
 attempts are independent:
 
 1. **Sweep.** The gripper, open to the candidate's width, is placed along its vertical
-   descent every SWEEP_STEP_M and the engine's collision detection is asked for contacts
-   (no simulation steps). A gripper that would touch anything on the way down (or at the
-   grasp pose) fails: labels are collision-free approaches, as the paper's are.
-2. **Attempt.** The gripper starts at the grasp pose (the end of the descent), closes
-   under the benchmark's force and lifts SCREEN_LIFT_M. Fingers that close on nothing stop
-   the attempt at once. A success lifts the object under the grasp centre between both
-   fingers; it is a label.
+   descent every SWEEP_STEP_M, top first, and the engine's collision detection is asked
+   for contacts (no simulation steps). A descent whose first touch is another object fails
+   (labels never disturb a neighbour: collision-free, as the paper's are). A descent that
+   touches nothing goes on to the attempt from the grasp pose; one whose first touch is the
+   target or the table goes on from the last clear pose above that touch.
+2. **Attempt.** From there the gripper descends to the grasp pose as the benchmark does
+   (stopping where contacts push back, touching no other object), closes under the
+   benchmark's force and lifts SCREEN_LIFT_M. Fingers that close on nothing stop the
+   attempt at once. A success lifts the object under the grasp centre between both
+   fingers; it is a label. So a finger may slide down a bowl's wall or stop on the table
+   beside a flat object, exactly as in an evaluated trial, where such a grasp counts as a
+   success (a table contact is flagged in the trial's ``collision`` column).
 3. **Confirm (optional).** Each success is executed again with the benchmark's own
    :func:`~graspbench.sim.execution.execute_grasp` (descent, close, 15 cm lift, hold) and
-   kept only if that succeeds on the same object without a collision, so every label is
-   true under the benchmark's execution. It costs about 290 steps per label instead of
-   about 80 per attempt.
+   kept only if that succeeds on the same object without touching another object, so
+   every label is true under the benchmark's execution. It costs about 290 steps per label
+   on top of about 110 per attempt.
 
 All positions are world-frame metres unless named ``*_px`` (image pixels).
 """
@@ -34,9 +39,13 @@ from graspbench.grasp import MAX_WIDTH_PX, Grasp, WorldGrasp, lift_grasp
 from graspbench.sim.camera import Camera
 from graspbench.sim.execution import (
     EPSILON_M,
+    LIFT_HEIGHT_M,
     SAFE_CLEARANCE_M,
+    SUCCESS_LIFT_M,
+    TABLE_NAME,
     ExecutionConfig,
     execute_grasp,
+    straight_line,
 )
 from graspbench.sim.gripper import (
     FINGER_THICKNESS_M,
@@ -47,6 +56,11 @@ from graspbench.sim.gripper import (
 )
 from graspbench.sim.world import TIME_STEP_S, World
 
+LABELLER_VERSION = 2
+"""What counts as a label; bumped when that changes, recorded in each dataset's manifest.
+1: the descent had to touch nothing (not even the target or the table) and the object
+had to rise 2 cm of a 3 cm lift. 2: the descent may touch the target and the table, as in
+a trial, and the object may lag the lift as much as a trial allows."""
 FOREGROUND_HEIGHT_M = 0.005
 """A pixel whose surface is this far above the table is on an object (m)."""
 PAD_CLEARANCE_M = 0.006
@@ -56,10 +70,11 @@ SWEEP_STEP_M = 0.015
 height, so consecutive poses overlap and together cover the whole swept volume."""
 SWEEP_MARGIN_M = 0.001
 """A gripper pose closer than this to anything counts as a collision (m)."""
-SCREEN_LIFT_M = 0.03
+SCREEN_LIFT_M = 0.06
 """How far the screen lifts before judging (m)."""
-SCREEN_MIN_RISE_M = 0.02
-"""An object must rise this much, between both fingers, to pass the screen (m)."""
+SCREEN_MIN_RISE_M = SCREEN_LIFT_M - (LIFT_HEIGHT_M - SUCCESS_LIFT_M)
+"""An object must rise this much, between both fingers, to pass the screen (m): it may lag
+the gripper as much as the benchmark allows (a bowl held by its rim tilts as it rises)."""
 SCREEN_HOLD_STEPS = 10
 """Steps the screen holds after its lift, so a slipping object falls before it is judged."""
 EMPTY_OPENING_M = 0.002
@@ -81,8 +96,9 @@ class LabelConfig:
         uniform_fraction: Share of candidates drawn uniformly over the image (any centre,
             angle and width) rather than by the depth sampler, so labels are not only the
             sampler's favourites.
-        collision_free: Keep only grasps whose gripper touches nothing but the target
-            before closing (always true of the sweep; also demanded of the confirmation).
+        collision_free: Keep only grasps whose gripper touches no object but the target
+            before closing (always true of the sweep and the attempt; also demanded of the
+            confirmation). The table may be touched, as in the benchmark's trials.
         confirm: Re-execute every success with the benchmark's full execution and keep
             only the confirmed ones.
     """
@@ -108,8 +124,8 @@ class LabelStats:
         attempts: Candidates tried.
         no_depth: Candidates whose centre had no depth reading.
         off_object: Candidates whose centre was not on an object (not executed).
-        swept_out: Candidates rejected by the descent sweep (a collision).
-        screened: Candidates physically attempted (close and lift from the grasp pose).
+        swept_out: Candidates whose descent sweep first touches another object.
+        screened: Candidates physically attempted (descend where needed, close, lift).
         passed: Attempts that lifted their target.
         confirmed: Passed attempts executed in full (with ``confirm``).
         labels: Successes kept.
@@ -171,9 +187,9 @@ def depth_candidates(
     footprint (FINGER_WIDTH_M across the closing axis, FINGER_THICKNESS_M along it) are read
     from the depth image at every pixel step along the axis; each pad is placed
     PAD_CLEARANCE_M beyond the first position on its side where the whole footprint lies
-    below the fingertips (EPSILON_M under the centre's surface). The grasp is centred
-    between the pads. Draws with no such room within the gripper's reach, and centres too
-    low to grasp without touching the table, are dropped.
+    below the fingertips (EPSILON_M under the centre's surface, or on the table for flat
+    objects). The grasp is centred between the pads. Draws with no such room within the
+    gripper's reach are dropped.
 
     Args:
         depth: Observed depth image (H, W), metres.
@@ -183,7 +199,7 @@ def depth_candidates(
     """
     heights = np.nan_to_num(surface_heights(depth, camera), nan=0.0)
     k = camera.intrinsics
-    rows, cols = np.nonzero(heights > EPSILON_M + SWEEP_MARGIN_M + FOREGROUND_HEIGHT_M)
+    rows, cols = np.nonzero(heights > FOREGROUND_HEIGHT_M)
     if len(rows) == 0 or n <= 0:
         return []
     draws = n * SAMPLER_OVERSAMPLING
@@ -206,7 +222,8 @@ def depth_candidates(
     inside = (iu >= 0) & (iu < k.width) & (iv >= 0) & (iv < k.height)
     profile = np.zeros(u.shape)
     profile[inside] = heights[iv[inside], iu[inside]]
-    tip_z = heights[rows, cols] - EPSILON_M - SWEEP_MARGIN_M
+    # Fingertips of a grasp on a flat object stop on the table, above the table's pixels.
+    tip_z = np.maximum(heights[rows, cols] - EPSILON_M - SWEEP_MARGIN_M, FOREGROUND_HEIGHT_M)
     blocked = (profile >= tip_z[:, None, None]).any(axis=1).astype(int)
     # A finger whose pad is at position j covers j .. j +- thickness: free if none blocked.
     window = np.cumsum(np.pad(blocked, ((0, 0), (1, 0))), axis=1)
@@ -347,29 +364,56 @@ class Labeller:
         row, col = self.camera.pixel_index(grasp.u, grasp.v)
         return self._body_of_index.get(int(self.segmentation[row, col]))
 
-    def sweep_is_clear(self, world_grasp: WorldGrasp) -> bool:
-        """True if the open gripper can descend to the grasp pose without touching anything.
+    def sweep(self, world_grasp: WorldGrasp, target: int) -> tuple[bool, float | None]:
+        """Where the open gripper can come down towards the grasp pose without stepping.
 
         Places the gripper at poses SWEEP_STEP_M apart from the execution's start height
-        down to its end and asks for contacts within SWEEP_MARGIN_M (no simulation steps).
+        down to the grasp pose, top first, and asks for contacts within SWEEP_MARGIN_M.
+
+        Args:
+            world_grasp: The lifted candidate (world frame, m, rad).
+            target: Body id of the object under the grasp centre.
+
+        Returns:
+            Whether the descent may be tried (its first touch is not another object), and
+            the TCP height (m, world z) of the last clear pose above the first touch of the
+            target or the table, from which the attempt descends physically; None when the
+            whole descent is clear.
         """
         p = self.world.p
         orientation = top_down_quaternion(world_grasp.yaw)
-        bottom = np.asarray(world_grasp.position, dtype=float)
-        bottom = bottom + EPSILON_M * self.camera.optical_axis
+        bottom = self._grasp_pose(world_grasp)
         top_z = max(self.world.highest_point(), bottom[2]) + SAFE_CLEARANCE_M
         n = max(1, math.ceil((top_z - bottom[2]) / SWEEP_STEP_M))
         body = self.gripper.body_id
-        # Bottom first: most collisions are at the grasp pose.
-        for z in np.linspace(bottom[2], top_z, n + 1):
+        allowed = {target, self.world.table_id}
+        clear_z = None
+        for z in np.linspace(top_z, bottom[2], n + 1):
             self.gripper.teleport((bottom[0], bottom[1], z), orientation, world_grasp.opening)
-            for other in self._bodies:
-                if p.getClosestPoints(body, other, SWEEP_MARGIN_M):
-                    return False
-        return True
+            touched = [b for b in self._bodies if p.getClosestPoints(body, b, SWEEP_MARGIN_M)]
+            if touched:
+                if not allowed.issuperset(touched):
+                    return False, None
+                return True, z if clear_z is None else clear_z
+            clear_z = float(z)
+        return True, None
 
-    def screen(self, world_grasp: WorldGrasp, target: int) -> tuple[bool, int]:
-        """Close at the grasp pose and lift SCREEN_LIFT_M; True if the target came along.
+    def _grasp_pose(self, world_grasp: WorldGrasp) -> np.ndarray:
+        """The TCP position at the end of the descent: EPSILON_M past the grasp point (m)."""
+        bottom = np.asarray(world_grasp.position, dtype=float)
+        return bottom + EPSILON_M * self.camera.optical_axis
+
+    def screen(
+        self, world_grasp: WorldGrasp, target: int, start_z: float | None = None
+    ) -> tuple[bool, int]:
+        """Reach the grasp pose, close and lift SCREEN_LIFT_M; True if the target came along.
+
+        Args:
+            world_grasp: The lifted candidate (world frame, m, rad).
+            target: Body id of the object under the grasp centre.
+            start_z: None: start at the grasp pose (a clear descent). Else the TCP height (m)
+                to descend from, as the benchmark does: stopping where contacts push back,
+                and failing if the gripper touches anything but the target and the table.
 
         Returns:
             Whether the target rose SCREEN_MIN_RISE_M between both fingers, and the steps.
@@ -377,11 +421,23 @@ class Labeller:
         world, gripper, config = self.world, self.gripper, self.execution
         p = world.p
         orientation = top_down_quaternion(world_grasp.yaw)
-        bottom = np.asarray(world_grasp.position, dtype=float)
-        bottom = bottom + EPSILON_M * self.camera.optical_axis
+        bottom = self._grasp_pose(world_grasp)
         start_step = world.step_count
         z0 = p.getBasePositionAndOrientation(target)[0][2]
-        gripper.teleport(bottom, orientation, world_grasp.opening)
+        if start_z is None:
+            gripper.teleport(bottom, orientation, world_grasp.opening)
+        else:
+            start = np.array([bottom[0], bottom[1], start_z])
+            gripper.teleport(start, orientation, world_grasp.opening)
+            touched, stopped = straight_line(
+                gripper, world, start, bottom, orientation, config.approach_speed, True
+            )
+            if not stopped:
+                for _ in range(config.converge_steps):
+                    world.step()
+                    touched |= gripper.touching()
+            if not touched <= {target, world.table_id}:
+                return False, world.step_count - start_step
         gripper.start_closing()
         for _ in range(config.close_steps):
             world.step()
@@ -418,7 +474,7 @@ class Labeller:
             attempt.success
             and attempt.object == self.world.objects[target].name
             and not attempt.blowup
-            and not (collision_free and attempt.collision)
+            and not (collision_free and set(attempt.collided_with) - {TABLE_NAME})
         )
         return ok, attempt.steps
 
@@ -427,8 +483,8 @@ class Labeller:
     ) -> bool:
         """Try one grasp from the saved state exactly as labelling does; True if it is a label.
 
-        The grasp must be centred on an object, reach it without touching anything on the
-        way down (the descent sweep), and lift it in the screen (and, with
+        The grasp must be centred on an object, come down to it touching no other object
+        (the descent sweep, then the attempt's descent), and lift it in the screen (and, with
         ``config.confirm``, in the full execution). The scene is restored afterwards.
 
         Args:
@@ -449,15 +505,15 @@ class Labeller:
             stats.off_object += 1
             return False
         start = clock()
-        clear = self.sweep_is_clear(world_grasp)
+        allowed, start_z = self.sweep(world_grasp, target)
         stats.seconds["sweep"] += clock() - start
-        if not clear:
+        if not allowed:
             stats.swept_out += 1
             self.gripper.park()
             return False
         start = clock()
         stats.screened += 1
-        held, steps = self.screen(world_grasp, target)
+        held, steps = self.screen(world_grasp, target, start_z)
         stats.steps += steps
         self.restore()
         stats.seconds["screen"] += clock() - start

@@ -171,7 +171,8 @@ def info_lines(data: GraspData) -> list[str]:
     screened = int(a["screened"].sum())
     lines = [
         f"dataset: {options['scenes']} scenes, {n} images, {options['image_size']} px, "
-        f"objects '{options['objects']}', seed {options['seed']}"
+        f"objects '{options['objects']}', seed {options['seed']}, labeller version "
+        f"{manifest.get('labeller', 1)}"
         + (" (incomplete)" if not manifest.get("complete") else ""),
         f"labels: {int(labels.sum())} ({labels.mean():.2f} per image, median "
         f"{np.median(labels):.0f}, max {labels.max()}); images without a label: "

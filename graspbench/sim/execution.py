@@ -27,6 +27,8 @@ SAFE_CLEARANCE_M = 0.02
 """The descent starts this far above the highest object (m)."""
 LIFT_HEIGHT_M = 0.15
 """How far the gripper lifts after closing (m)."""
+TABLE_NAME = "table"
+"""How an attempt's ``collided_with`` names the table."""
 SUCCESS_LIFT_M = 0.10
 """An object counts as grasped if it rose at least this much (m) and is between the fingers."""
 
@@ -62,7 +64,7 @@ class GraspAttempt:
         target: Name of the object under the grasp centre when planned, else None.
         collision: The gripper touched the table or an object other than ``target``
             before closing.
-        collided_with: Names of what it touched that way (``"table"`` for the table).
+        collided_with: Names of what it touched that way (TABLE_NAME for the table).
         contact_stop: The descent stopped early on a contact.
         close_z: Height of the TCP (fingertips) when the fingers started closing (m).
         final_opening: Finger opening at the end of the hold (m).
@@ -124,10 +126,20 @@ class GraspAttempt:
         return asdict(self)
 
 
-def _straight_line(
+def straight_line(
     gripper: Gripper, world: World, start, end, orientation, speed: float, stop_on_contact: bool
 ) -> tuple[set[int], bool]:
     """Move the TCP target from ``start`` to ``end`` at ``speed``; optionally stop on contact.
+
+    Args:
+        gripper: The world's gripper.
+        world: The world, stepped once per motion step.
+        start: TCP start position, world frame (m).
+        end: TCP end position, world frame (m).
+        orientation: Gripper orientation quaternion (x, y, z, w), held throughout.
+        speed: TCP target speed (m/s).
+        stop_on_contact: Stop once contacts push back against the motion with more than
+            DESCENT_STOP_FORCE_N.
 
     Returns:
         The bodies touched on the way, and whether the motion stopped early on a contact.
@@ -180,7 +192,7 @@ def execute_grasp(
     start_step = world.step_count
     p = world.p
     names = {body: obj.name for body, obj in world.objects.items()}
-    names[world.table_id] = "table"
+    names[world.table_id] = TABLE_NAME
     heights_before = {body: pose[0][2] for body, pose in world.object_poses().items()}
 
     orientation = top_down_quaternion(grasp.yaw)
@@ -190,7 +202,7 @@ def execute_grasp(
     start = np.array([bottom[0], bottom[1], top_z])
 
     gripper.teleport(start, orientation, opening)
-    touched, contact_stop = _straight_line(
+    touched, contact_stop = straight_line(
         gripper, world, start, bottom, orientation, config.approach_speed, stop_on_contact=True
     )
     if not contact_stop:
@@ -209,7 +221,7 @@ def execute_grasp(
     blowup |= world.prune(remove)[1]
 
     lift_from = gripper.tcp_position()
-    _straight_line(
+    straight_line(
         gripper,
         world,
         lift_from,
