@@ -18,6 +18,7 @@ from graspbench.learning.config import (
 )
 from graspbench.parallel import ExecutorError
 from graspbench.planners import PlannerError
+from graspbench.protocols.ceiling import DEFAULT_CANDIDATES, CeilingError
 from graspbench.protocols.compare import ReportError
 from graspbench.protocols.runner import RunError
 from graspbench.protocols.spec import ProtocolError
@@ -77,6 +78,24 @@ def _run(args: argparse.Namespace) -> int:
         return 130
     print(summary.read_text(), end="")
     print(f"tables written to {out}")
+    return 0
+
+
+def _ceiling(args: argparse.Namespace) -> int:
+    from graspbench.protocols.ceiling import measure_ceiling
+    from graspbench.protocols.spec import load_protocol
+
+    protocol = load_protocol(args.protocol).with_overrides(
+        objects=args.objects, trials_per_object=args.trials, seed=args.seed
+    )
+    out = args.out or Path(DEFAULT_RUNS) / f"{_safe(protocol.name)}-ceiling"
+    records = measure_ceiling(protocol, out, args.candidates, args.workers)
+    solvable = sum(r.solvable for r in records)
+    print((out / "per_object.csv").read_text(), end="")
+    print(
+        f"{solvable}/{len(records)} trials have a grasp that succeeds among "
+        f"{args.candidates} candidates; tables written to {out}"
+    )
     return 0
 
 
@@ -680,12 +699,34 @@ def build_parser() -> argparse.ArgumentParser:
         "--width-scale",
         type=_positive_float,
         help="learned planners: open this many times the predicted width (default: the "
-        "planner's, chosen on validation images: mlgsl 1.5, ggcnn2 2.0)",
+        "planner's, chosen on validation images: mlgsl 1.15, ggcnn2 2.0)",
     )
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue an interrupted run")
     again.add_argument("--overwrite", action="store_true", help="replace a run in --out")
     run.set_defaults(handler=_run)
+
+    ceiling = commands.add_parser(
+        "ceiling",
+        help="how many trials of an isolated protocol some grasp can win (a bound on planners)",
+    )
+    ceiling.add_argument("--protocol", required=True, help="isolated protocol name or .toml path")
+    ceiling.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
+    ceiling.add_argument("--trials", type=_positive(1), help="override the trials per object")
+    ceiling.add_argument("--seed", type=_positive(0), help="override the protocol's base seed")
+    ceiling.add_argument(
+        "--candidates",
+        type=_positive(1),
+        default=DEFAULT_CANDIDATES,
+        help="candidate grasps executed per trial scene (default: %(default)s)",
+    )
+    ceiling.add_argument(
+        "--workers", type=_positive(1), default=1, help="worker processes (default: 1)"
+    )
+    ceiling.add_argument(
+        "--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/<protocol>-ceiling)"
+    )
+    ceiling.set_defaults(handler=_ceiling)
 
     report = commands.add_parser("report", help="compare runs in a markdown table")
     report.add_argument("runs", nargs="+", type=Path, metavar="DIR", help="run folders")
@@ -746,6 +787,7 @@ def main(argv: list[str] | None = None) -> int:
         CheckpointError,
         TrainingError,
         ExecutorError,
+        CeilingError,
     ) as exc:
         if args.debug:
             raise

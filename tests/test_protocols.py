@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from graspbench.planners import Observation, PlannerError, load_planner, planner_names
+from graspbench.protocols.ceiling import CeilingError, measure_ceiling
 from graspbench.protocols.compare import ReportError, compare_runs, markdown_report
 from graspbench.protocols.metrics import significantly_lower, wilson_interval
 from graspbench.protocols.runner import RunError, run_protocol, units_of
@@ -315,3 +316,36 @@ def test_compare_refuses_runs_of_different_protocols_and_exact_spots_changes(tin
     trials.write_text("".join(lines))
     regressed, report = compare_runs(tiny / "one", tiny / "again", exact=True)
     assert regressed and "DIFFERS from the baseline from line 4" in report[-1]
+
+
+def test_ceiling_counts_trials_some_grasp_wins_for_any_worker_count(tiny, tmp_path):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    one = measure_ceiling(protocol, tmp_path / "one", candidates=12, workers=1, progress=False)
+    two = measure_ceiling(protocol, tmp_path / "two", candidates=12, workers=2, progress=False)
+    assert one == two
+    assert [r.trial for r in one] == list(range(len(units_of(protocol))))
+    assert [(r.seed, r.object) for r in one] == [(u.seed, u.object) for u in units_of(protocol)]
+    for r in one:
+        assert r.successes <= r.screened <= r.candidates == 12
+        assert r.solvable == (r.successes > 0)
+    assert any(r.solvable for r in one)
+    for name in ("per_trial.csv", "per_object.csv"):
+        assert (tmp_path / "one" / name).read_text() == (tmp_path / "two" / name).read_text()
+    with open(tmp_path / "one" / "per_object.csv", newline="") as handle:
+        rows = {row["object"]: row for row in csv.DictReader(handle)}
+    assert int(rows["all"]["trials"]) == len(one)
+    assert int(rows["all"]["solvable"]) == sum(r.solvable for r in one)
+
+
+def test_ceiling_of_a_clutter_protocol_is_a_clear_error(tiny, tmp_path):
+    with pytest.raises(CeilingError, match="isolated protocols only"):
+        measure_ceiling(load_protocol(str(tiny / "tiny_clutter.toml")), tmp_path, progress=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "graspbench.cli", "ceiling", "--protocol", "clutter"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "isolated protocols only" in result.stderr
+    assert not (tmp_path / "runs").exists()

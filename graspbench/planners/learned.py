@@ -101,7 +101,7 @@ class MLGSLPlanner(LearnedPlanner):
 
     name = "mlgsl"
     default_checkpoint = DEFAULT_CHECKPOINTS["mlgsl"]
-    default_width_scale = 1.5
+    default_width_scale = 1.15
     """Chosen on the validation images (see the model card): the smallest scale whose
     physical Top-1 equals the best of 1, 1.15, 1.3, 1.5 and 2."""
 

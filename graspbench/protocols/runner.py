@@ -99,22 +99,28 @@ def units_of(protocol: Protocol) -> list[Unit]:
 _WORKER: dict = {}
 
 
-def _init_worker(protocol: dict, planner_name: str, planner_options: dict | None = None) -> None:
-    """Build the environment and the planner once per worker process."""
+def protocol_env(protocol: Protocol, **options):
+    """The environment a protocol's trials are played in (``options``: more env arguments)."""
     from graspbench.envs.planar_grasp import PlanarGraspEnv
 
+    return PlanarGraspEnv(
+        objects=protocol.objects,
+        scene=protocol.scene,
+        num_objects=protocol.num_objects,
+        image_size=protocol.image_size,
+        noise=protocol.noise,
+        max_consecutive_failures=protocol.max_consecutive_failures,
+        **options,
+    )
+
+
+def _init_worker(protocol: dict, planner_name: str, planner_options: dict | None = None) -> None:
+    """Build the environment and the planner once per worker process."""
     spec = Protocol(**protocol)
     _WORKER["protocol"] = spec
     _WORKER["planner_name"] = planner_name
     _WORKER["planner"] = load_planner(planner_name, planner_options)
-    _WORKER["env"] = PlanarGraspEnv(
-        objects=spec.objects,
-        scene=spec.scene,
-        num_objects=spec.num_objects,
-        image_size=spec.image_size,
-        noise=spec.noise,
-        max_consecutive_failures=spec.max_consecutive_failures,
-    )
+    _WORKER["env"] = protocol_env(spec)
 
 
 def run_unit(unit: Unit) -> list[dict]:

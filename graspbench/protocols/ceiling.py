@@ -1,0 +1,190 @@
+"""The ceiling of an isolated protocol: how many of its trials any top-down planner could win.
+
+Every trial scene is rebuilt from its seed exactly as the runner builds it, and
+``candidates`` grasps (the dataset labeller's depth sampler plus uniform draws) are
+executed in it, each from the scene's saved state, and confirmed by the benchmark's full
+execution. A trial with at least one success is one that some planner could have won with
+its single attempt, so the share of such trials bounds every planner's success rate on
+the protocol from above, up to the candidates' coverage (more candidates can only raise
+it). Success here is the benchmark's: the object is lifted, whether or not the descent
+touched the table.
+
+Results go to ``per_trial.csv`` (one row per trial, written as it finishes) and
+``per_object.csv``, with Wilson 95 % intervals. No torch: this is protocol code.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspbench.parallel import Executor, ordered_map, shipment
+from graspbench.protocols.metrics import wilson_interval
+from graspbench.protocols.runner import Unit, protocol_env, units_of
+from graspbench.protocols.spec import Protocol
+
+DEFAULT_CANDIDATES = 96
+"""Candidate grasps executed per trial scene."""
+CANDIDATE_STREAM = 3
+"""Stream of the candidates' generator, apart from the runner's planner stream."""
+TRIAL_COLUMNS = ("trial", "seed", "object", "candidates", "screened", "successes", "solvable")
+OBJECT_COLUMNS = ("object", "trials", "solvable", "solvable_rate", "ci_low", "ci_high")
+
+
+class CeilingError(ValueError):
+    """A protocol whose ceiling cannot be measured (not isolated, bad options)."""
+
+
+@dataclass(frozen=True)
+class TrialCeiling:
+    """What the candidates found in one trial scene.
+
+    Attributes:
+        trial: The trial's index in the protocol.
+        seed: Its scene seed (as in the protocol's ``trials.csv``).
+        object: The object of the scene.
+        candidates: Candidates tried.
+        screened: Candidates physically executed (the rest were centred off the object).
+        successes: Candidates that succeeded under the benchmark's full execution.
+        solvable: At least one succeeded.
+    """
+
+    trial: int
+    seed: int
+    object: str
+    candidates: int
+    screened: int
+    successes: int
+    solvable: bool
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(protocol: dict, candidates: int) -> None:
+    spec = Protocol(**protocol)
+    _WORKER["protocol"] = spec
+    _WORKER["candidates"] = candidates
+    _WORKER["env"] = protocol_env(spec, observation_keys=("depth", "segmentation"))
+
+
+def _close_worker() -> None:
+    _WORKER["env"].close()
+
+
+def _trial(unit: Unit) -> TrialCeiling:
+    try:
+        return _measure(unit)
+    except Exception as exc:
+        raise CeilingError(
+            f"trial {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
+        ) from None
+
+
+def _measure(unit: Unit) -> TrialCeiling:
+    from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
+
+    protocol: Protocol = _WORKER["protocol"]
+    env = _WORKER["env"]
+    n = _WORKER["candidates"]
+    obs, _ = env.reset(seed=unit.seed, options={"object": unit.object})
+    config = LabelConfig(attempts=n, max_labels=n, confirm=True)
+    seeds = np.random.SeedSequence([protocol.seed, unit.index, CANDIDATE_STREAM])
+    grasps = draw_candidates(obs["depth"], env.camera, np.random.default_rng(seeds), config)
+    labeller = Labeller.for_observation(env, obs)
+    try:
+        labels, stats = labeller.label(grasps, config)
+    finally:
+        labeller.release()
+    return TrialCeiling(
+        trial=unit.index,
+        seed=unit.seed,
+        object=unit.object,
+        candidates=stats.attempts,
+        screened=stats.screened,
+        successes=len(labels),
+        solvable=bool(labels),
+    )
+
+
+def measure_ceiling(
+    protocol: Protocol,
+    out: Path,
+    candidates: int = DEFAULT_CANDIDATES,
+    workers: int | Executor = 1,
+    progress: bool = True,
+) -> list[TrialCeiling]:
+    """Measure the ceiling of an isolated protocol and write its tables to ``out``.
+
+    Args:
+        protocol: An isolated protocol (its objects, trials, image size, noise and seed).
+        out: Output folder (created; its ceiling tables are replaced).
+        candidates: Candidate grasps executed per trial scene.
+        workers: Worker processes, or an executor.
+        progress: Show a progress bar.
+
+    Returns:
+        One record per trial, in trial order.
+
+    Raises:
+        CeilingError: The protocol is not isolated, or ``candidates`` is below 1.
+    """
+    if protocol.kind != "isolated":
+        raise CeilingError(
+            f"protocol '{protocol.name}' is {protocol.kind}: a ceiling is measured on "
+            "isolated protocols only (a clutter round's scenes depend on the planner)"
+        )
+    if candidates < 1:
+        raise CeilingError(f"candidates must be at least 1, got {candidates}")
+    out.mkdir(parents=True, exist_ok=True)
+    units = units_of(protocol)
+    executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
+    ship = shipment(executor, protocol.objects, None)
+    results = ordered_map(
+        _init_worker,
+        ({**protocol.as_dict(), "objects": ship.objects}, candidates),
+        _trial,
+        units,
+        executor,
+        finalizer=_close_worker,
+        files=ship.files,
+        env_vars=ship.env_vars,
+    )
+    if progress:
+        results = tqdm(results, total=len(units), desc=f"ceiling {protocol.name}", unit="trial")
+    records: list[TrialCeiling] = []
+    with open(out / "per_trial.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
+        writer.writeheader()
+        for record in results:
+            writer.writerow({**asdict(record), "solvable": int(record.solvable)})
+            handle.flush()
+            records.append(record)
+    write_per_object(records, out / "per_object.csv")
+    return records
+
+
+def write_per_object(records: list[TrialCeiling], path: Path) -> None:
+    """Solvable trials per object, and over all (object ``all``), with Wilson intervals."""
+    names = sorted({r.object for r in records})
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=OBJECT_COLUMNS)
+        writer.writeheader()
+        for name in [*names, "all"]:
+            rows = [r for r in records if name in ("all", r.object)]
+            solvable = sum(r.solvable for r in rows)
+            low, high = wilson_interval(solvable, len(rows))
+            writer.writerow(
+                {
+                    "object": name,
+                    "trials": len(rows),
+                    "solvable": solvable,
+                    "solvable_rate": f"{solvable / len(rows):.4f}",
+                    "ci_low": f"{low:.4f}",
+                    "ci_high": f"{high:.4f}",
+                }
+            )
