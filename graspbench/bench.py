@@ -249,3 +249,137 @@ def bench_labelling(
         labels=int(arrays["num_labels"].sum()),
         stage_seconds=manifest["stage_seconds"],
     )
+
+
+@dataclass(frozen=True)
+class PlannerBenchResult:
+    """Planning time per grasp (CTPG) of one planner.
+
+    Attributes:
+        planner: Planner name.
+        calls: Timed ``plan`` calls, one per isolated scene.
+        image_size: Square camera side (px).
+        median_ms: Median milliseconds per call.
+        p95_ms: 95th percentile (ms).
+    """
+
+    planner: str
+    calls: int
+    image_size: int
+    median_ms: float
+    p95_ms: float
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        return [
+            f"CTPG {self.planner}: {self.median_ms:.1f} ms median, {self.p95_ms:.1f} ms p95 "
+            f"({self.calls} calls, {self.image_size} px)"
+        ]
+
+
+def bench_planner(
+    planner: str,
+    calls: int = 100,
+    objects: str = DEFAULT_OBJECTS,
+    image_size: int = DEFAULT_IMAGE_SIZE_PX,
+    seed: int = 0,
+) -> PlannerBenchResult:
+    """Time ``plan`` on ``calls`` noisy isolated scenes, as the protocol runner times it.
+
+    Raises:
+        PlannerError: An unknown planner or a bad checkpoint.
+    """
+    from graspbench.planners import Observation, load_planner
+
+    instance = load_planner(planner)
+    env = PlanarGraspEnv(objects=objects, image_size=image_size, noise=True)
+    rng = np.random.default_rng(seed)
+    samples = []
+    try:
+        for i in range(calls):
+            obs, info = env.reset(seed=seed + i)
+            observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+            start = time.perf_counter()
+            instance.plan(observation, rng)
+            samples.append(time.perf_counter() - start)
+    finally:
+        env.close()
+    return PlannerBenchResult(
+        planner=planner,
+        calls=calls,
+        image_size=image_size,
+        median_ms=_median_ms(samples),
+        p95_ms=1000.0 * float(np.percentile(samples, 95)),
+    )
+
+
+@dataclass(frozen=True)
+class ProtocolBenchResult:
+    """Whole-process speed of a protocol run (pool start and table writing included).
+
+    Attributes:
+        protocol: Protocol name.
+        planner: Planner name.
+        workers: Worker processes.
+        units: Trials (isolated) or rounds (clutter-type) played.
+        attempts: Grasp attempts made.
+        seconds: Wall-clock time of ``run_protocol`` (s).
+    """
+
+    protocol: str
+    planner: str
+    workers: int
+    units: int
+    attempts: int
+    seconds: float
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        rate = (
+            f"{self.units / self.seconds:.1f} trials/s"
+            if self.units == self.attempts
+            else f"{60 * self.units / self.seconds:.1f} rounds/min, "
+            f"{self.attempts / self.seconds:.1f} attempts/s"
+        )
+        return [
+            f"protocol {self.protocol} with {self.planner}, {self.workers} workers: {rate} "
+            f"({self.units} units, {self.attempts} attempts in {self.seconds:.1f} s)"
+        ]
+
+
+def bench_protocol(
+    protocol: str, planner: str = "random", workers: int = 1, units: int | None = None
+) -> ProtocolBenchResult:
+    """Run a protocol into a throw-away folder and time it as a user's run would take.
+
+    Args:
+        protocol: Protocol name or ``.toml`` path.
+        planner: Planner name.
+        workers: Worker processes.
+        units: Override the trials per object (isolated) or the rounds (clutter-type).
+    """
+    import csv
+    import tempfile
+    from pathlib import Path
+
+    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.spec import load_protocol
+
+    spec = load_protocol(protocol)
+    if units is not None:
+        key = "trials_per_object" if spec.kind == "isolated" else "rounds"
+        spec = spec.with_overrides(**{key: units})
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        run_protocol(spec, planner, Path(folder), workers, progress=False)
+        seconds = time.perf_counter() - start
+        with open(Path(folder) / "trials.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+    return ProtocolBenchResult(
+        protocol=spec.name,
+        planner=planner,
+        workers=workers,
+        units=len({row["round"] for row in rows}),
+        attempts=len(rows),
+        seconds=seconds,
+    )

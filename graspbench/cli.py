@@ -27,6 +27,8 @@ from graspbench.sim.objects import ObjectLoadError
 from graspbench.sim.objectsets import UnknownObjectSetError
 
 DEFAULT_RUNS = "runs"
+BENCH_PROTOCOL_WORKERS = (1, 2)
+"""Worker counts the benchmark times each protocol with."""
 """Default parent of run folders (git-ignored; results/ holds only reference tables)."""
 
 
@@ -410,6 +412,17 @@ def _bench(args: argparse.Namespace) -> int:
 
         for line in bench_labelling(args.label_images, args.workers, args.label_scenes).lines():
             print(line)
+    for planner in filter(None, args.planners.split(",")):
+        from graspbench.bench import bench_planner
+
+        result = bench_planner(planner, args.plan_calls, args.objects, args.image_size)
+        print(*result.lines(), sep="\n")
+    for protocol in filter(None, args.protocols.split(",")):
+        from graspbench.bench import bench_protocol
+
+        for workers in BENCH_PROTOCOL_WORKERS:
+            result = bench_protocol(protocol, args.protocol_planner, workers, args.protocol_units)
+            print(*result.lines(), sep="\n")
     return 0
 
 
@@ -669,6 +682,34 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive(1),
         default=2,
         help="worker processes of the labelling benchmark (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--planners",
+        default="random,mlgsl,ggcnn2",
+        help="comma-separated planners whose CTPG is timed ('' skips; default: %(default)s)",
+    )
+    bench.add_argument(
+        "--plan-calls",
+        type=_positive(1),
+        default=100,
+        help="plan calls timed per planner, one per isolated scene (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--protocols",
+        default="isolated,clutter",
+        help="comma-separated protocols timed end to end, with 1 and 2 workers ('' skips; "
+        "default: %(default)s)",
+    )
+    bench.add_argument(
+        "--protocol-planner",
+        default="random",
+        help="planner of the timed protocol runs (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--protocol-units",
+        type=_positive(1),
+        help="override the trials per object (isolated) or rounds (clutter) of the timed "
+        "protocols (default: the protocols' own)",
     )
     bench.set_defaults(handler=_bench)
 

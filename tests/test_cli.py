@@ -20,13 +20,21 @@ def test_version():
 
 def test_bench_prints_measured_figures():
     result = run_cli(
-        "bench", "--attempts", "2", "--image-size", "32", "--label-images", "2", "--workers", "1"
+        "bench",
+        *("--attempts", "2", "--image-size", "32", "--label-images", "2", "--workers", "1"),
+        *("--planners", "random,mlgsl", "--plan-calls", "3"),
+        *("--protocols", "ci_clutter", "--protocol-units", "1"),
     )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert len(lines) == 5 and lines[0].startswith("physics: ")
+    assert len(lines) == 9 and lines[0].startswith("physics: ")
     assert "ms at 32x32 px" in lines[1] and "/2 aimed grasps" in lines[2]
     assert "labelling (isolated, 2 images, 1 workers)" in lines[3] and "attempts/s" in lines[3]
+    assert lines[5].startswith("CTPG random: ") and "(3 calls, 32 px)" in lines[5]
+    assert lines[6].startswith("CTPG mlgsl: ")
+    assert lines[7].startswith("protocol ci_clutter with random, 1 workers: ")
+    assert "rounds/min" in lines[7] and "(1 units, " in lines[7]
+    assert lines[8].startswith("protocol ci_clutter with random, 2 workers: ")
     assert result.stderr == ""  # PyBullet's banners are kept out of the output
 
 
