@@ -319,6 +319,7 @@ class ProtocolBenchResult:
 
     Attributes:
         protocol: Protocol name.
+        kind: Its kind: ``isolated`` (reported as trials/s) or clutter-type (rounds/min).
         planner: Planner name.
         workers: Worker processes.
         units: Trials (isolated) or rounds (clutter-type) played.
@@ -327,6 +328,7 @@ class ProtocolBenchResult:
     """
 
     protocol: str
+    kind: str
     planner: str
     workers: int
     units: int
@@ -337,7 +339,7 @@ class ProtocolBenchResult:
         """Human-readable report lines."""
         rate = (
             f"{self.units / self.seconds:.1f} trials/s"
-            if self.units == self.attempts
+            if self.kind == "isolated"
             else f"{60 * self.units / self.seconds:.1f} rounds/min, "
             f"{self.attempts / self.seconds:.1f} attempts/s"
         )
@@ -377,6 +379,7 @@ def bench_protocol(
             rows = list(csv.DictReader(handle))
     return ProtocolBenchResult(
         protocol=spec.name,
+        kind=spec.kind,
         planner=planner,
         workers=workers,
         units=len({row["round"] for row in rows}),

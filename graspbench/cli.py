@@ -27,9 +27,9 @@ from graspbench.sim.objects import ObjectLoadError
 from graspbench.sim.objectsets import UnknownObjectSetError
 
 DEFAULT_RUNS = "runs"
+"""Default parent of run folders (git-ignored; results/ holds only reference tables)."""
 BENCH_PROTOCOL_WORKERS = (1, 2)
 """Worker counts the benchmark times each protocol with."""
-"""Default parent of run folders (git-ignored; results/ holds only reference tables)."""
 
 
 def _objects_list(args: argparse.Namespace) -> int:

@@ -44,8 +44,8 @@ from graspbench.sim.execution import (
     SUCCESS_LIFT_M,
     TABLE_NAME,
     ExecutionConfig,
+    descend,
     execute_grasp,
-    straight_line,
 )
 from graspbench.sim.gripper import (
     FINGER_THICKNESS_M,
@@ -429,13 +429,7 @@ class Labeller:
         else:
             start = np.array([bottom[0], bottom[1], start_z])
             gripper.teleport(start, orientation, world_grasp.opening)
-            touched, stopped = straight_line(
-                gripper, world, start, bottom, orientation, config.approach_speed, True
-            )
-            if not stopped:
-                for _ in range(config.converge_steps):
-                    world.step()
-                    touched |= gripper.touching()
+            touched, _ = descend(gripper, world, start, bottom, orientation, config)
             if not touched <= {target, world.table_id}:
                 return False, world.step_count - start_step
         gripper.start_closing()

@@ -160,6 +160,34 @@ def straight_line(
     return touched, False
 
 
+def descend(
+    gripper: Gripper, world: World, start, end, orientation, config: ExecutionConfig
+) -> tuple[set[int], bool]:
+    """The approach of an execution: down from ``start`` to ``end``, stopping on push-back.
+
+    Without an early stop the gripper gets ``config.converge_steps`` to settle at ``end``.
+
+    Args:
+        gripper: The world's gripper, already at ``start`` with its opening set.
+        world: The world.
+        start: TCP start position, world frame (m).
+        end: TCP end of the descent, world frame (m).
+        orientation: Gripper orientation quaternion (x, y, z, w).
+        config: Speeds and budgets.
+
+    Returns:
+        The bodies touched on the way, and whether the descent stopped on a contact.
+    """
+    touched, contact_stop = straight_line(
+        gripper, world, start, end, orientation, config.approach_speed, stop_on_contact=True
+    )
+    if not contact_stop:
+        for _ in range(config.converge_steps):
+            world.step()
+            touched |= gripper.touching()
+    return touched, contact_stop
+
+
 def execute_grasp(
     world: World,
     gripper: Gripper,
@@ -202,13 +230,7 @@ def execute_grasp(
     start = np.array([bottom[0], bottom[1], top_z])
 
     gripper.teleport(start, orientation, opening)
-    touched, contact_stop = straight_line(
-        gripper, world, start, bottom, orientation, config.approach_speed, stop_on_contact=True
-    )
-    if not contact_stop:
-        for _ in range(config.converge_steps):
-            world.step()
-            touched |= gripper.touching()
+    touched, contact_stop = descend(gripper, world, start, bottom, orientation, config)
     collided = sorted(names.get(body, str(body)) for body in touched if body != target_body)
     blowup = world.prune(remove)[1]
 
