@@ -8,6 +8,7 @@ from pathlib import Path
 
 from graspbench import __version__
 from graspbench.dataset.storage import DatasetError
+from graspbench.experiments.grid import ExperimentError, ExperimentSettings
 from graspbench.learning.config import (
     ARCHITECTURES,
     LOSSES,
@@ -378,6 +379,145 @@ def _add_learning(commands) -> None:
     show.set_defaults(handler=_show)
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    from graspbench.experiments import paper, planners
+
+    settings = ExperimentSettings(
+        data=args.data,
+        runs=args.runs,
+        epochs=args.epochs,
+        seed=args.seed,
+        workers=args.workers,
+        physical_images=args.physical_images,
+        scale_images=args.scale_images,
+        protocol=args.sim_protocol or ("clutter" if args.name == "clutter" else "isolated"),
+        objects=args.sim_objects,
+        overwrite=args.overwrite,
+    )
+    command = "graspbench " + " ".join(args.argv)
+    if args.name == "planners":
+        table = args.table or planners.PLANNERS_TABLE
+        rows = planners.planner_table(
+            _names(args.planners), _names(args.protocols), settings, table
+        )
+        paper.write_command(table, command)
+    else:
+        if args.name == "clutter":
+            if args.clutter_data is None:
+                raise ExperimentError("experiment clutter needs --clutter-data DIR")
+            grid = paper.clutter_grid(args.clutter_data)
+        else:
+            grid = paper.labels_grid(subset_images=args.subset_images)
+            grid = grid if args.name == "labels" else paper.sam_grid()
+        tables = {"labels": paper.LABELS_TABLE, "sam": paper.SAM_TABLE}
+        table = args.table or tables.get(args.name, paper.CLUTTER_TABLE)
+        rows = paper.run_table(grid, settings, table, command)
+        if args.name == "labels":
+            print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
+    print(f"{len(rows)} rows written to {table}")
+    return 0
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def _add_experiment(commands) -> None:
+    from graspbench.experiments.paper import SUBSET_IMAGES
+    from graspbench.experiments.planners import DEFAULT_PLANNERS, PROTOCOL_CELLS
+
+    defaults = ExperimentSettings(data=Path("."))
+    experiment = commands.add_parser(
+        "experiment",
+        help="the paper's experiments: data efficiency, SAM ablation, planner table",
+    )
+    experiment.add_argument(
+        "name",
+        choices=("labels", "sam", "clutter", "planners"),
+        help="labels: losses x labels per image (results/data_efficiency.csv and .png); "
+        "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
+        "data on the clutter protocol (results/clutter_ablation.csv); planners: every "
+        "planner on every protocol (results/planners.csv)",
+    )
+    experiment.add_argument(
+        "--data", type=Path, required=True, help="dataset the runs train and validate on"
+    )
+    experiment.add_argument(
+        "--table", type=Path, help="table to write (default: the experiment's file in results/)"
+    )
+    experiment.add_argument(
+        "--runs",
+        type=Path,
+        default=defaults.runs,
+        help="folder of the cached training runs, shared by the experiments (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--epochs",
+        type=_positive(1),
+        default=defaults.epochs,
+        help="training epochs of every run (default: %(default)s)",
+    )
+    experiment.add_argument("--seed", type=int, default=defaults.seed, help="seed of every run")
+    experiment.add_argument(
+        "--workers",
+        type=_positive(1),
+        default=defaults.workers,
+        help="runs trained at once, one process and thread each; protocol workers of the "
+        "planner table (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--physical-images",
+        type=_positive(0),
+        default=defaults.physical_images,
+        help="validation images with 100 executed uniform grasps each, for accuracy and "
+        "recall (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--scale-images",
+        type=_positive(1),
+        default=defaults.scale_images,
+        help="validation images that choose each run's width scale (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--sim-protocol",
+        metavar="NAME|FILE",
+        help="protocol every run is evaluated on in simulation (default: isolated; "
+        "clutter for experiment clutter)",
+    )
+    experiment.add_argument(
+        "--sim-objects",
+        metavar="SET|DIR",
+        help="object set of that protocol (default: the protocol's own)",
+    )
+    experiment.add_argument(
+        "--subset-images",
+        type=_positive(1),
+        default=SUBSET_IMAGES,
+        help="labels: training images of the small-dataset runs (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--clutter-data",
+        type=Path,
+        help="clutter: the collision-free clutter dataset (graspbench dataset --scenes clutter)",
+    )
+    experiment.add_argument(
+        "--planners",
+        default=",".join(DEFAULT_PLANNERS),
+        help="planners: comma-separated rows (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--protocols",
+        default=",".join(PROTOCOL_CELLS),
+        help="planners: comma-separated protocols, NAME or NAME:OBJECTS (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="retrain runs and rerun protocol cells made with other settings",
+    )
+    experiment.set_defaults(handler=_experiment)
+
+
 def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
@@ -713,6 +853,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(handler=_bench)
 
+    _add_experiment(commands)
+
     run = commands.add_parser("run", help="run a protocol with a planner, writing CSV tables")
     run.add_argument("--planner", required=True, help="planner name or package.module:Class")
     run.add_argument("--protocol", required=True, help="protocol name or path to a .toml file")
@@ -815,6 +957,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``graspbench`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return args.handler(args)
     except (
@@ -829,6 +972,7 @@ def main(argv: list[str] | None = None) -> int:
         TrainingError,
         ExecutorError,
         CeilingError,
+        ExperimentError,
     ) as exc:
         if args.debug:
             raise

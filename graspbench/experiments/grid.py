@@ -1,0 +1,395 @@
+"""Training runs of an experiment: train, evaluate offline and physically, run a protocol.
+
+A run is a pure function of its :class:`RunSpec` and the :class:`ExperimentSettings`
+(one torch thread, seeded training, seeded physics), so a table is the same whatever the
+number of workers; only ``train_seconds`` is a timing. Each finished run leaves
+``result.json`` in its folder; a later command with the same settings reuses it instead of
+training again, which is how an interrupted experiment resumes and how tables share runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from graspbench.dataset.storage import read_manifest
+from graspbench.learning.config import ARCHITECTURES, LOSSES, SAM_PLACEMENTS
+from graspbench.parallel import ordered_map
+
+RESULT = "result.json"
+"""A finished run's record (its key and its table row), written last and atomically."""
+CHECKPOINT = "model.pt"
+SIM_FOLDER = "sim"
+"""The protocol run's tables inside a run folder."""
+WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
+"""Width scales tried per run; the shipped planners' rule picks one (see
+:func:`choose_width_scale`)."""
+MLGSL_WIDTH_WEIGHT = 100.0
+"""Width-term weight of the ``mlgsl`` loss, as for the shipped ``mlgsl.pt`` (its model card
+says why: the NLL term dwarfs a width MSE in units of 150 px). The MSE losses keep 1."""
+ROW_COLUMNS = (
+    "run",
+    "arch",
+    "sam",
+    "loss",
+    "labels_per_image",
+    "images",
+    "epochs",
+    "seed",
+    "best_epoch",
+    "top1",
+    "top5",
+    "width_mae_px",
+    "angle_mae_deg",
+    "accuracy",
+    "recall",
+    "precision",
+    "physical_images",
+    "width_scale",
+    "physical_top1",
+    "sim_protocol",
+    "sim_objects",
+    "sim_attempts",
+    "sim_successes",
+    "sim_success_rate",
+    "sim_ci_low",
+    "sim_ci_high",
+    "sim_removal_rate",
+    "sim_collision_free_ratio",
+    "train_seconds",
+)
+"""Columns of an experiment table. Rates are fractions. ``images`` counts the training
+images used (those with at least one label); Top-1/Top-5 and the width and angle errors are
+on every validation image with all its labels; ``accuracy``/``recall``/``precision`` from
+100 uniformly drawn grasps executed on each of ``physical_images`` validation images;
+``physical_top1`` is the share of those images whose best grasp succeeded at the chosen
+``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson
+95 % interval, removal rate (clutter-type protocols only) and share of attempts without a
+collision; ``train_seconds`` (the only timing) is the whole training."""
+
+
+class ExperimentError(ValueError):
+    """An experiment that cannot run (a run folder made with other settings, bad options)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What one training run of an experiment varies.
+
+    Attributes:
+        loss: ``mlgsl``, ``imgmse``, ``pixmse`` or ``mlgsl_log``.
+        labels_per_image: K labels of each training image (chosen once per image).
+        arch: ``fcn`` (the paper's network) or ``ggcnn2``.
+        sam: SAM block placement of the FCN (``none``, ``down``, ``up``, ``all``).
+        images: Train on only the first this many training images (None: all of them).
+        data: Dataset folder of this run (None: the experiment's ``data``).
+    """
+
+    loss: str
+    labels_per_image: int
+    arch: str = "fcn"
+    sam: str = "none"
+    images: int | None = None
+    data: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES or self.arch not in ARCHITECTURES:
+            raise ExperimentError(f"bad run: loss '{self.loss}', arch '{self.arch}'")
+        if self.sam not in SAM_PLACEMENTS or self.labels_per_image < 1:
+            raise ExperimentError(f"bad run: sam '{self.sam}', K {self.labels_per_image}")
+
+    @property
+    def name(self) -> str:
+        """A readable, unique folder name, e.g. ``fcn-mlgsl-k2-all-sam_none``."""
+        images = "all" if self.images is None else f"n{self.images}"
+        name = f"{self.arch}-{self.loss}-k{self.labels_per_image}-{images}-sam_{self.sam}"
+        return name if self.data is None else f"{name}-data_{Path(self.data).name}"
+
+
+@dataclass(frozen=True)
+class ExperimentSettings:
+    """What every run of an experiment shares.
+
+    Attributes:
+        data: Dataset folder (training and validation images).
+        runs: Folder of the run folders (shared by all experiment tables).
+        epochs: Training epochs of every run (the paper: 50; sized here for a 2-core CPU).
+        seed: Seeds every run's training, label choice and physical draws.
+        workers: Runs trained at the same time, one process and one torch thread each.
+        physical_images: Validation images on which 100 uniform grasps are executed for
+            accuracy and recall.
+        scale_images: Validation images whose best grasp is executed at each width scale
+            to choose the run's scale (the shipped planners' rule).
+        protocol: Protocol of the simulated evaluation (name or TOML path).
+        objects: Object set of that protocol (None: the protocol's own).
+        overwrite: Retrain runs whose folder holds a run with other settings.
+    """
+
+    data: Path
+    runs: Path = Path("results/runs")
+    epochs: int = 3
+    seed: int = 0
+    workers: int = 1
+    physical_images: int = 50
+    scale_images: int = 100
+    protocol: str = "isolated"
+    objects: str | None = None
+    overwrite: bool = False
+    widths: tuple[float, ...] = field(default=WIDTH_SCALES)
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.workers < 1:
+            raise ExperimentError("epochs and workers must be at least 1")
+        if self.physical_images < 0 or self.scale_images < 1:
+            raise ExperimentError("physical images must be >= 0 and scale images >= 1")
+
+
+def width_weight(loss: str) -> float:
+    """The width-term weight a run of ``loss`` trains with (see ``MLGSL_WIDTH_WEIGHT``)."""
+    return MLGSL_WIDTH_WEIGHT if loss == "mlgsl" else 1.0
+
+
+def run_folder(spec: RunSpec, settings: ExperimentSettings) -> Path:
+    """Where a run's checkpoint, epoch log, protocol tables and ``result.json`` live."""
+    sim = Path(settings.protocol).stem + (f"_{settings.objects}" if settings.objects else "")
+    return Path(settings.runs) / f"{spec.name}-e{settings.epochs}-s{settings.seed}-{sim}"
+
+
+def run_data(spec: RunSpec, settings: ExperimentSettings) -> Path:
+    """The dataset a run trains and validates on."""
+    return Path(spec.data) if spec.data is not None else Path(settings.data)
+
+
+def run_key(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict:
+    """Everything a run's outcome depends on; a cached run is reused only if it matches."""
+    return {
+        "spec": asdict(spec),
+        "data_hash": data_hash,
+        "epochs": settings.epochs,
+        "seed": settings.seed,
+        "width_weight": width_weight(spec.loss),
+        "physical_images": settings.physical_images,
+        "scale_images": settings.scale_images,
+        "widths": list(settings.widths),
+        "protocol": settings.protocol,
+        "objects": settings.objects,
+    }
+
+
+def choose_width_scale(
+    model, q_activation: str, val, images: int, widths: Sequence[float] = WIDTH_SCALES
+) -> tuple[float, dict[float, float]]:
+    """The smallest width scale whose physical Top-1 is the best of ``widths``.
+
+    Returns:
+        The chosen scale and the physical Top-1 at each scale tried.
+    """
+    from graspbench.learning.evaluate import physical_scores
+
+    by_scale = {
+        float(s): physical_scores(
+            model, q_activation, val, samples=0, images=images, width_scale=s
+        ).top1_success
+        for s in widths
+    }
+    best = max(by_scale.values())
+    return min(s for s, rate in by_scale.items() if rate == best), by_scale
+
+
+def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
+    """Train, evaluate and simulate one run; write its ``result.json``; return its row."""
+    from graspbench.learning.checkpoint import load_checkpoint
+    from graspbench.learning.config import TrainArgs
+    from graspbench.learning.data import GraspDataset
+    from graspbench.learning.evaluate import PHYSICAL_SAMPLES, physical_scores, top_k
+    from graspbench.learning.train import train
+    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.spec import load_protocol
+
+    spec, settings, data_hash = job
+    folder = run_folder(spec, settings)
+    if folder.exists():  # an interrupted run: start it again from nothing
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    checkpoint = folder / CHECKPOINT
+    data = run_data(spec, settings)
+    trained = train(
+        TrainArgs(
+            data=data,
+            out=checkpoint,
+            arch=spec.arch,
+            loss=spec.loss,
+            labels_per_image=spec.labels_per_image,
+            epochs=settings.epochs,
+            seed=settings.seed,
+            sam=spec.sam,
+            images=spec.images,
+            threads=1,
+            width_weight=width_weight(spec.loss),
+        ),
+        progress=False,
+    )
+    model, meta = load_checkpoint(checkpoint)
+    q_activation = meta["q_activation"]
+    val = GraspDataset(data, "val", labels_per_image=None)
+    scores = top_k(model, q_activation, val)
+    scale, by_scale = choose_width_scale(
+        model, q_activation, val, settings.scale_images, settings.widths
+    )
+    physical = physical_scores(
+        model,
+        q_activation,
+        val,
+        samples=PHYSICAL_SAMPLES,
+        seed=settings.seed,
+        images=settings.physical_images,
+        width_scale=scale,
+    )
+    protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
+    summary_path = run_protocol(
+        protocol,
+        "learned",
+        folder / SIM_FOLDER,
+        workers=1,
+        overwrite=True,
+        progress=False,
+        planner_options={"model": str(checkpoint), "width_scale": scale},
+    )
+    with open(summary_path, newline="") as handle:
+        sim = next(csv.DictReader(handle))
+    row = {
+        "run": spec.name,
+        "arch": spec.arch,
+        "sam": spec.sam,
+        "loss": spec.loss,
+        "labels_per_image": spec.labels_per_image,
+        "images": meta["dataset"]["train_images"],
+        "epochs": settings.epochs,
+        "seed": settings.seed,
+        "best_epoch": meta["metrics"]["epoch"],
+        "top1": scores.top1,
+        "top5": scores.top5,
+        "width_mae_px": scores.width_mae_px,
+        "angle_mae_deg": scores.angle_mae_deg,
+        "accuracy": physical.accuracy,
+        "recall": physical.recall,
+        "precision": physical.precision,
+        "physical_images": physical.images,
+        "width_scale": scale,
+        "physical_top1": by_scale[scale],
+        "sim_protocol": protocol.name,
+        "sim_objects": protocol.objects,
+        "sim_attempts": int(sim["attempts"]),
+        "sim_successes": int(sim["successes"]),
+        "sim_success_rate": float(sim["success_rate"]),
+        "sim_ci_low": float(sim["ci_low"]),
+        "sim_ci_high": float(sim["ci_high"]),
+        "sim_removal_rate": float(sim["removal_rate"]) if sim["removal_rate"] else None,
+        "sim_collision_free_ratio": float(sim["collision_free_ratio"]),
+        "train_seconds": trained.meta["total_seconds"],
+    }
+    record = {
+        "key": run_key(spec, settings, data_hash),
+        "row": row,
+        "physical_top1_by_width_scale": {str(s): r for s, r in by_scale.items()},
+    }
+    partial = folder / (RESULT + ".partial")
+    partial.write_text(json.dumps(record, indent=2) + "\n")
+    partial.replace(folder / RESULT)
+    return row
+
+
+def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
+    """The row of a finished run with the same key, None if it must be (re)trained."""
+    path = run_folder(spec, settings) / RESULT
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+        key, row = record["key"], record["row"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ExperimentError(f"{path}: unreadable run record; delete its folder") from None
+    if key != run_key(spec, settings, data_hash):
+        if settings.overwrite:
+            return None
+        raise ExperimentError(
+            f"{path.parent} holds a run made with other settings "
+            "(another dataset, seed or budget); use --overwrite or another --runs folder"
+        )
+    return row
+
+
+def _no_setup() -> None:
+    """Runs need no per-process state: each builds its own simulator and network."""
+
+
+def run_grid(
+    specs: Iterable[RunSpec], settings: ExperimentSettings, progress: bool = True
+) -> Iterator[dict]:
+    """Each run's row in ``specs`` order, training only runs not already cached.
+
+    The dataset and the cached runs are checked before this returns, so a bad experiment
+    fails before any table is opened; the runs themselves happen as rows are taken.
+
+    Raises:
+        DatasetError: If the dataset cannot be read.
+        ExperimentError: If a run is listed twice or its folder holds a run made with
+            other settings.
+    """
+    from graspbench.learning.checkpoint import manifest_hash
+
+    specs = list(specs)
+    if len(set(specs)) != len(specs):
+        raise ExperimentError("an experiment lists the same run twice")
+    hashes = {spec: manifest_hash(read_manifest(run_data(spec, settings))) for spec in specs}
+    cached = {spec: _cached_row(spec, settings, hashes[spec]) for spec in specs}
+    todo = [(spec, settings, hashes[spec]) for spec in specs if cached[spec] is None]
+    return _rows(specs, cached, todo, settings.workers, progress)
+
+
+def _rows(specs, cached, todo, workers, progress) -> Iterator[dict]:
+    fresh = ordered_map(_no_setup, (), execute_run, todo, min(workers, max(len(todo), 1)))
+    bar = tqdm(total=len(specs), unit="run", disable=None if progress else True)
+    bar.update(len(specs) - len(todo))
+    for spec in specs:
+        row = cached[spec]
+        if row is None:
+            bar.set_description(spec.name)
+            row = next(fresh)
+            bar.update(1)
+        yield row
+    bar.close()
+
+
+def format_value(value) -> str:
+    """A table cell: floats with four decimals, None empty."""
+    if value is None:
+        return ""
+    return f"{value:.4f}" if isinstance(value, float) else str(value)
+
+
+def write_rows(path: Path, columns: Sequence[str], rows: Iterable[dict]) -> list[dict]:
+    """Write a CSV table row by row into ``<path>.partial``, then move it to ``path``.
+
+    An interrupted experiment leaves the partial table (every finished row flushed) and
+    never a ``path`` that looks complete.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    written = []
+    with open(partial, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({c: format_value(row.get(c)) for c in columns})
+            handle.flush()
+            written.append(row)
+    partial.replace(path)
+    return written

@@ -1,0 +1,275 @@
+"""The experiment commands on a 4-image dataset: tables, caching, plots, errors."""
+
+import csv
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+from conftest import ISOLATED
+
+from graspbench.dataset.generate import generate_dataset
+from graspbench.experiments.grid import (
+    RESULT,
+    ROW_COLUMNS,
+    ExperimentError,
+    ExperimentSettings,
+    RunSpec,
+    run_folder,
+    run_grid,
+)
+from graspbench.experiments.paper import labels_grid, plot_labels, run_table, sam_grid
+from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
+from graspbench.experiments.planners import planner_table
+
+TIMING = "train_seconds"
+CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=3, seed=4)
+"""Three clutter images of 2-3 primitives, each with labels (two train, one validation)."""
+SPECS = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
+
+
+def _settings(data, runs, **changes):
+    options = dict(
+        data=data,
+        runs=runs,
+        epochs=1,
+        physical_images=1,
+        scale_images=1,
+        protocol="ci",
+        objects="primitives",
+        widths=(1.0, 2.0),
+    )
+    return ExperimentSettings(**{**options, **changes})
+
+
+def _read(path):
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in row.items() if k != TIMING} for row in rows]
+
+
+def test_grids_follow_the_paper():
+    runs = labels_grid()
+    assert [(r.loss, r.labels_per_image, r.images) for r in runs] == [
+        ("mlgsl", 2, None),
+        ("imgmse", 2, None),
+        ("mlgsl", 4, None),
+        ("imgmse", 4, None),
+        ("mlgsl", 16, None),
+        ("imgmse", 16, None),
+        ("mlgsl", 16, 1000),
+        ("imgmse", 16, 1000),
+        ("pixmse", 16, None),
+        ("mlgsl_log", 16, None),
+    ]
+    assert {r.arch for r in runs} == {"fcn"}
+    assert [r.sam for r in sam_grid()] == ["none", "down", "up", "all"]
+    # The SAM ablation's first run is the data-efficiency MLGSL K = 2 run, so it is shared.
+    assert sam_grid()[0] == runs[0]
+
+
+def test_a_table_is_the_same_with_one_or_two_workers_and_reuses_its_runs(tmp_path, small_dataset):
+    one = run_table(
+        SPECS, _settings(small_dataset, tmp_path / "a"), tmp_path / "a.csv", "x", progress=False
+    )
+    two = run_table(
+        SPECS,
+        _settings(small_dataset, tmp_path / "b", workers=2),
+        tmp_path / "b.csv",
+        "x",
+        progress=False,
+    )
+    table = _read(tmp_path / "a.csv")
+    assert list(table[0]) == list(ROW_COLUMNS)
+    assert [r["run"] for r in table] == [s.name for s in SPECS]
+    assert _without_timing(table) == _without_timing(_read(tmp_path / "b.csv"))
+    assert len(one) == len(two) == 2
+    for row in table:
+        assert int(row["sim_attempts"]) == 7  # the ci protocol: one trial per primitive
+        for column in ("top1", "top5", "accuracy", "recall", "sim_success_rate"):
+            assert 0.0 <= float(row[column]) <= 1.0
+        assert float(row["sim_ci_low"]) <= float(row["sim_success_rate"])
+        assert float(row["width_scale"]) in (1.0, 2.0)
+    assert (tmp_path / "a.command").read_text() == "x\n"
+
+    settings = _settings(small_dataset, tmp_path / "a")
+    checkpoint = run_folder(SPECS[0], settings) / "model.pt"
+    before = checkpoint.stat().st_mtime_ns
+    again = list(run_grid(SPECS, settings, progress=False))
+    assert checkpoint.stat().st_mtime_ns == before  # reused, not trained again
+    assert _without_timing(again) == _without_timing(one)
+
+
+def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path, small_dataset):
+    settings = _settings(small_dataset, tmp_path)
+    list(run_grid(SPECS[:1], settings, progress=False))
+    record = run_folder(SPECS[0], settings) / RESULT
+    other = _settings(small_dataset, tmp_path, physical_images=0)
+    with pytest.raises(ExperimentError, match="other settings"):
+        list(run_grid(SPECS[:1], other, progress=False))
+    rows = list(
+        run_grid(
+            SPECS[:1],
+            _settings(small_dataset, tmp_path, physical_images=0, overwrite=True),
+            progress=False,
+        )
+    )
+    assert rows[0]["physical_images"] == 0
+    assert record.exists()
+
+
+def test_an_interrupted_table_is_left_partial_and_never_complete(tmp_path, small_dataset):
+    table = tmp_path / "t.csv"
+
+    def rows():
+        yield {"run": "first"}
+        raise KeyboardInterrupt
+
+    from graspbench.experiments.grid import write_rows
+
+    with pytest.raises(KeyboardInterrupt):
+        write_rows(table, ROW_COLUMNS, rows())
+    assert not table.exists()
+    partial = _read(tmp_path / "t.csv.partial")
+    assert [r["run"] for r in partial] == ["first"]
+
+
+def test_the_labels_plot_draws_both_losses(tmp_path, small_dataset):
+    specs = [
+        RunSpec("mlgsl", 1),
+        RunSpec("imgmse", 1),
+        RunSpec("mlgsl", 2),
+        RunSpec("imgmse", 2),
+        RunSpec("mlgsl", 2, images=2),
+    ]
+    rows = run_table(
+        specs, _settings(small_dataset, tmp_path), tmp_path / "d.csv", "x", progress=False
+    )
+    out = plot_labels(rows, tmp_path / "d.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out.stat().st_size > 10_000
+
+
+def test_the_planner_table_runs_shipped_and_trained_planners(tmp_path, small_dataset):
+    settings = _settings(small_dataset, tmp_path / "runs")
+    table = tmp_path / "planners.csv"
+    rows = planner_table(
+        ["random", "mlgsl-k2"],
+        ["ci:primitives", "ci_clutter:primitives"],
+        settings,
+        table,
+        progress=False,
+    )
+    read = _read(table)
+    assert list(read[0]) == list(PLANNER_COLUMNS)
+    assert [(r["planner"], r["protocol"]) for r in read] == [
+        ("random", "ci"),
+        ("random", "ci_clutter"),
+        ("mlgsl-k2", "ci"),
+        ("mlgsl-k2", "ci_clutter"),
+    ]
+    assert read[0]["removal_rate"] == "" and read[1]["removal_rate"] != ""
+    assert read[2]["model"].endswith("model.pt") and read[2]["labels_per_image"] == "2"
+    assert len(rows) == 4
+    # A second call reuses every cell and gives the same figures.
+    planner_table(
+        ["random", "mlgsl-k2"],
+        ["ci:primitives", "ci_clutter:primitives"],
+        settings,
+        table,
+        progress=False,
+    )
+    keep = [c for c in PLANNER_COLUMNS if c != "ctpg_ms_median"]
+    assert [{c: r[c] for c in keep} for r in _read(table)] == [
+        {c: r[c] for c in keep} for r in read
+    ]
+
+
+def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
+    tmp_path, small_dataset
+):
+    base = [sys.executable, "-m", "graspbench.cli", "experiment"]
+    common = [
+        "--data",
+        str(small_dataset),
+        "--runs",
+        str(tmp_path / "runs"),
+        "--epochs",
+        "1",
+        "--physical-images",
+        "0",
+        "--scale-images",
+        "1",
+        "--sim-protocol",
+        "ci",
+        "--sim-objects",
+        "primitives",
+    ]
+    done = subprocess.run(
+        [*base, "sam", *common, "--table", str(tmp_path / "sam.csv")],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert len(_read(tmp_path / "sam.csv")) == 4
+    assert "experiment sam" in (tmp_path / "sam.command").read_text()
+    bad = subprocess.run(
+        [*base, "planners", *common, "--planners", "random,nope"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr
+    missing = subprocess.run(
+        [*base, "labels", "--data", str(tmp_path / "none")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    assert not (tmp_path / "results").exists()  # nothing written, not even a partial table
+
+
+def test_clutter_ablation_trains_on_each_dataset_and_runs_a_clutter_protocol(
+    tmp_path, small_dataset
+):
+    clutter = tmp_path / "clutter"
+    generate_dataset(CLUTTER, clutter, workers=1, progress=False)
+    command = [
+        sys.executable,
+        "-m",
+        "graspbench.cli",
+        "experiment",
+        "clutter",
+        "--data",
+        str(small_dataset),
+        "--runs",
+        str(tmp_path / "runs"),
+        "--table",
+        str(tmp_path / "ablation.csv"),
+        "--epochs",
+        "1",
+        "--physical-images",
+        "0",
+        "--scale-images",
+        "1",
+        "--sim-protocol",
+        "ci_clutter",
+        "--sim-objects",
+        "primitives",
+    ]
+    no_data = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert no_data.returncode == 2 and "--clutter-data" in no_data.stderr
+    done = subprocess.run(
+        [*command, "--clutter-data", str(clutter)], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    rows = _read(tmp_path / "ablation.csv")
+    assert [r["run"] for r in rows] == [
+        "fcn-mlgsl-k2-all-sam_none",
+        f"fcn-mlgsl-k2-all-sam_none-data_{clutter.name}",
+    ]
+    for row in rows:
+        assert row["sim_protocol"] == "ci_clutter" and row["sim_removal_rate"] != ""
+        assert 0.0 <= float(row["sim_collision_free_ratio"]) <= 1.0
