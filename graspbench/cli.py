@@ -382,11 +382,19 @@ def _add_learning(commands) -> None:
 def _experiment(args: argparse.Namespace) -> int:
     from graspbench.experiments import paper, planners
 
+    try:
+        seeds = [int(seed) for seed in _names(args.seeds)]
+    except ValueError:
+        raise ExperimentError(
+            f"--seeds takes whole numbers separated by commas, not '{args.seeds}'"
+        ) from None
+    if not seeds:
+        raise ExperimentError("--seeds names no seed")
     settings = ExperimentSettings(
         data=args.data,
         runs=args.runs,
         epochs=args.epochs,
-        seed=args.seed,
+        seed=seeds[0],
         workers=args.workers,
         physical_images=args.physical_images,
         scale_images=args.scale_images,
@@ -411,7 +419,7 @@ def _experiment(args: argparse.Namespace) -> int:
             grid = grid if args.name == "labels" else paper.sam_grid()
         tables = {"labels": paper.LABELS_TABLE, "sam": paper.SAM_TABLE}
         table = args.table or tables.get(args.name, paper.CLUTTER_TABLE)
-        rows = paper.run_table(grid, settings, table, command)
+        rows = paper.run_table(grid, settings, table, command, seeds=seeds)
         if args.name == "labels":
             print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
     print(f"{len(rows)} rows written to {table}")
@@ -457,7 +465,12 @@ def _add_experiment(commands) -> None:
         default=defaults.epochs,
         help="training epochs of every run (default: %(default)s)",
     )
-    experiment.add_argument("--seed", type=int, default=defaults.seed, help="seed of every run")
+    experiment.add_argument(
+        "--seeds",
+        default=str(defaults.seed),
+        help="comma-separated seeds; labels, sam and clutter repeat every run with each "
+        "(rows per seed), planners trains with the first (default: %(default)s)",
+    )
     experiment.add_argument(
         "--workers",
         type=_positive(1),

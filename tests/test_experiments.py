@@ -150,6 +150,20 @@ def test_the_labels_plot_draws_both_losses(tmp_path, small_dataset):
     )
     out = plot_labels(rows, tmp_path / "d.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Two seeds: a block of rows per seed, and the plot draws their means.
+    rows = run_table(
+        specs[:2],
+        _settings(small_dataset, tmp_path),
+        tmp_path / "s.csv",
+        "x",
+        progress=False,
+        seeds=[0, 1],
+    )
+    assert [(r["run"], r["seed"]) for r in _read(tmp_path / "s.csv")] == [
+        (s.name, str(seed)) for seed in (0, 1) for s in specs[:2]
+    ]
+    out = plot_labels(rows, tmp_path / "s.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.stat().st_size > 10_000
 
 
@@ -267,7 +281,7 @@ def test_clutter_ablation_trains_on_each_dataset_and_runs_a_clutter_protocol(
     assert done.returncode == 0, done.stderr
     rows = _read(tmp_path / "ablation.csv")
     assert [r["run"] for r in rows] == [
-        "fcn-mlgsl-k2-all-sam_none",
+        "fcn-mlgsl-k2-n2-sam_none",  # as many single-object images as clutter ones
         f"fcn-mlgsl-k2-all-sam_none-data_{clutter.name}",
     ]
     for row in rows:

@@ -2,17 +2,21 @@
 
 ``labels``: MLGSL and ImgMSE with K in {2, 4, 16} labels per image, both at K = 16 on a
 1,000-image subset, and PixMSE and MLGSL+Log at K = 16; ``sam``: MLGSL at K = 2 with SAM
-blocks on no, the down, the up or all layers; ``clutter``: MLGSL at K = 2 trained on the
-single-object dataset and on a collision-free clutter dataset, both evaluated on the
-clutter protocol. Every run is the paper's FCN (the paper compares losses on its own
+blocks on no, the down, the up or all layers; ``clutter``: MLGSL at K = 2 trained on as many
+single-object images as on a collision-free clutter dataset, both evaluated on the clutter
+protocol. Every run is the paper's FCN (the paper compares losses on its own
 network), trained with the same budget.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
+from itertools import chain
 from pathlib import Path
+from statistics import mean
 
+from graspbench.dataset.storage import read_manifest
 from graspbench.experiments.grid import (
     ROW_COLUMNS,
     ExperimentSettings,
@@ -34,6 +38,8 @@ CLUTTER_TABLE = Path("results/clutter_ablation.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
 PLOT_LOSSES = ("mlgsl", "imgmse")
+SMALL_SET = "small"
+"""Line style key of the small-dataset runs in the plot: markers only."""
 """Losses drawn against K in the data-efficiency plot."""
 
 
@@ -53,8 +59,20 @@ def sam_grid() -> list[RunSpec]:
 
 
 def clutter_grid(clutter_data: Path) -> list[RunSpec]:
-    """The runs of ``experiment clutter``: MLGSL, K = 2, single-object then clutter data."""
-    return [RunSpec("mlgsl", SAM_LABELS), RunSpec("mlgsl", SAM_LABELS, data=str(clutter_data))]
+    """The runs of ``experiment clutter``: MLGSL, K = 2, single-object then clutter data.
+
+    The single-object run trains on as many images as the clutter dataset's training split
+    holds (the first ones), so both see the same number of images and optimiser steps and
+    differ only in what the images show.
+    """
+    from graspbench.learning.data import split_indices
+
+    manifest = read_manifest(clutter_data)
+    train_images = len(split_indices(int(manifest["options"]["images"]), "train"))
+    return [
+        RunSpec("mlgsl", SAM_LABELS, images=train_images),
+        RunSpec("mlgsl", SAM_LABELS, data=str(clutter_data)),
+    ]
 
 
 def run_table(
@@ -63,9 +81,22 @@ def run_table(
     table: Path,
     command: str,
     progress: bool = True,
+    seeds: Sequence[int] | None = None,
 ) -> list[dict]:
-    """Run (or reuse) every run, write ``table`` row by row and the command beside it."""
-    rows = write_rows(table, ROW_COLUMNS, run_grid(specs, settings, progress))
+    """Run (or reuse) every run, write ``table`` row by row and the command beside it.
+
+    Args:
+        specs: The runs, in table order.
+        settings: What the runs share.
+        table: CSV path.
+        command: The command line, written to ``<table stem>.command``.
+        progress: Show a progress bar.
+        seeds: Repeat the runs with each seed, one block of rows per seed (default: the
+            settings' seed only).
+    """
+    seeds = list(seeds) if seeds else [settings.seed]
+    grids = [run_grid(specs, replace(settings, seed=seed), progress) for seed in seeds]
+    rows = write_rows(table, ROW_COLUMNS, chain.from_iterable(grids))
     write_command(table, command)
     return rows
 
@@ -77,66 +108,78 @@ def write_command(table: Path, command: str) -> Path:
     return path
 
 
+def _by_k(rows: Sequence[dict], column: str) -> tuple[list[int], list[float], list[list]]:
+    """K values, the mean of ``column`` over the seeds at each K, and each seed's values."""
+    ks = sorted({int(r["labels_per_image"]) for r in rows})
+    values = [[float(r[column]) for r in rows if int(r["labels_per_image"]) == k] for k in ks]
+    return ks, [mean(v) for v in values], values
+
+
+def _draw(offline, sim, rows: Sequence[dict], colour: str, line: str, label: str) -> None:
+    """One loss and training-set size: mean lines over seeds, each seed as a dot."""
+    seeds = len({r["seed"] for r in rows})
+    label = label if seeds == 1 else f"{label}, mean of {seeds} seeds"
+    for axis, column in ((offline, "top1"), (sim, "sim_success_rate")):
+        ks, means, each = _by_k(rows, column)
+        small = line == SMALL_SET
+        axis.plot(
+            ks,
+            means,
+            linestyle="none" if small else line,
+            color=colour,
+            marker="s" if small else "o",
+            fillstyle="none" if small else "full",
+            label=label,
+        )
+        if seeds > 1:
+            for k, values in zip(ks, each, strict=True):
+                axis.plot([k] * len(values), values, ".", color=colour, alpha=0.5)
+    if seeds == 1:  # one seed: the Wilson interval of the simulated rate
+        ks, means, _ = _by_k(rows, "sim_success_rate")
+        low = [float(r["sim_ci_low"]) for r in sorted(rows, key=_k)]
+        high = [float(r["sim_ci_high"]) for r in sorted(rows, key=_k)]
+        sim.errorbar(
+            ks,
+            means,
+            yerr=[
+                [m - lo for m, lo in zip(means, low, strict=True)],
+                [hi - m for m, hi in zip(means, high, strict=True)],
+            ],
+            fmt="none",
+            ecolor=colour,
+            capsize=3,
+        )
+
+
+def _k(row: dict) -> int:
+    return int(row["labels_per_image"])
+
+
 def plot_labels(rows: Sequence[dict], out: Path) -> Path:
     """Draw offline Top-1 and simulated success against K for MLGSL and ImgMSE (PNG).
 
-    Rows of the full training set give the lines; the small-dataset runs are single markers
-    at their K. Simulated success carries its Wilson 95 % interval.
+    Rows of the full training set give the lines; the small-dataset runs are open squares
+    at their K. With several seeds the lines are the means and each seed is a dot; with one
+    seed, simulated success carries its Wilson 95 % interval.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, (offline, sim) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    figure, (offline, sim) = plt.subplots(1, 2, figsize=(10, 4.5), layout="constrained")
     full = max(int(r["images"]) for r in rows)
     styles = {"mlgsl": ("tab:red", "-", "MLGSL"), "imgmse": ("tab:blue", "--", "ImgMSE")}
     for loss, (colour, line, label) in styles.items():
-        mine = sorted(
-            (r for r in rows if r["loss"] == loss and int(r["images"]) == full),
-            key=lambda r: int(r["labels_per_image"]),
-        )
-        small = [r for r in rows if r["loss"] == loss and int(r["images"]) < full]
-        ks = [int(r["labels_per_image"]) for r in mine]
-        offline.plot(
-            ks,
-            [float(r["top1"]) for r in mine],
-            line,
-            color=colour,
-            marker="o",
-            label=f"{label}, {full} images",
-        )
-        sim_rates = [float(r["sim_success_rate"]) for r in mine]
-        errors = [
-            [rate - float(r["sim_ci_low"]) for rate, r in zip(sim_rates, mine, strict=True)],
-            [float(r["sim_ci_high"]) - rate for rate, r in zip(sim_rates, mine, strict=True)],
-        ]
-        sim.errorbar(
-            ks,
-            sim_rates,
-            yerr=errors,
-            fmt=line,
-            color=colour,
-            marker="o",
-            capsize=3,
-            label=f"{label}, {full} images",
-        )
-        for r in small:
-            offline.plot(
-                [int(r["labels_per_image"])],
-                [float(r["top1"])],
-                "s",
-                color=colour,
-                fillstyle="none",
-                label=f"{label}, {r['images']} images",
-            )
-            sim.plot(
-                [int(r["labels_per_image"])],
-                [float(r["sim_success_rate"])],
-                "s",
-                color=colour,
-                fillstyle="none",
-                label=f"{label}, {r['images']} images",
+        for images in sorted({int(r["images"]) for r in rows if r["loss"] == loss}):
+            mine = [r for r in rows if r["loss"] == loss and int(r["images"]) == images]
+            _draw(
+                offline,
+                sim,
+                mine,
+                colour,
+                line if images == full else SMALL_SET,
+                f"{label}, {images} images",
             )
     for axis, title in (
         (offline, "offline Top-1 (validation)"),
@@ -149,7 +192,8 @@ def plot_labels(rows: Sequence[dict], out: Path) -> Path:
         axis.set_ylim(0, 1)
         axis.set_title(title)
         axis.grid(alpha=0.3)
-        axis.legend(fontsize=8, loc="lower right")
+    handles, labels = offline.get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     epochs = rows[0]["epochs"]
     figure.suptitle(f"Data efficiency: the paper's FCN, {epochs} epochs per run")
     out = Path(out)
