@@ -1,0 +1,1 @@
+graspbench experiment labels --data data/balanced-5k --workers 2

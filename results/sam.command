@@ -1,0 +1,1 @@
+graspbench experiment sam --data data/balanced-5k --workers 2
