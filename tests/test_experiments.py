@@ -42,6 +42,26 @@ def _settings(data, runs, **changes):
     return ExperimentSettings(**{**options, **changes})
 
 
+def _tiny_options(data, tmp_path, protocol):
+    """Experiment options for the tiny dataset: one epoch, little physics, a short protocol."""
+    return [
+        "--data",
+        str(data),
+        "--runs",
+        str(tmp_path / "runs"),
+        "--epochs",
+        "1",
+        "--physical-images",
+        "0",
+        "--scale-images",
+        "1",
+        "--sim-protocol",
+        protocol,
+        "--sim-objects",
+        "primitives",
+    ]
+
+
 def _read(path):
     with open(path, newline="") as handle:
         return list(csv.DictReader(handle))
@@ -206,22 +226,7 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     tmp_path, small_dataset
 ):
     base = [sys.executable, "-m", "graspbench.cli", "experiment"]
-    common = [
-        "--data",
-        str(small_dataset),
-        "--runs",
-        str(tmp_path / "runs"),
-        "--epochs",
-        "1",
-        "--physical-images",
-        "0",
-        "--scale-images",
-        "1",
-        "--sim-protocol",
-        "ci",
-        "--sim-objects",
-        "primitives",
-    ]
+    common = _tiny_options(small_dataset, tmp_path, "ci")
     done = subprocess.run(
         [*base, "sam", *common, "--table", str(tmp_path / "sam.csv")],
         capture_output=True,
@@ -256,22 +261,9 @@ def test_clutter_ablation_trains_on_each_dataset_and_runs_a_clutter_protocol(
         "graspbench.cli",
         "experiment",
         "clutter",
-        "--data",
-        str(small_dataset),
-        "--runs",
-        str(tmp_path / "runs"),
+        *_tiny_options(small_dataset, tmp_path, "ci_clutter"),
         "--table",
         str(tmp_path / "ablation.csv"),
-        "--epochs",
-        "1",
-        "--physical-images",
-        "0",
-        "--scale-images",
-        "1",
-        "--sim-protocol",
-        "ci_clutter",
-        "--sim-objects",
-        "primitives",
     ]
     no_data = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
     assert no_data.returncode == 2 and "--clutter-data" in no_data.stderr

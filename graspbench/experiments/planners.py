@@ -23,32 +23,15 @@ from graspbench.experiments.grid import (
     run_grid,
     write_rows,
 )
+from graspbench.protocols.tables import SUMMARY_COLUMNS
 
 PLANNERS_TABLE = Path("results/planners.csv")
 PROTOCOL_CELLS = ("isolated", "isolated:adversarial", "clutter", "pile", "packed")
 """Default protocols of the table; ``NAME:OBJECTS`` runs protocol NAME on another set."""
-COLUMNS = (
-    "planner",
-    "model",
-    "loss",
-    "labels_per_image",
-    "epochs",
-    "width_scale",
-    "protocol",
-    "objects",
-    "attempts",
-    "successes",
-    "success_rate",
-    "ci_low",
-    "ci_high",
-    "rounds",
-    "objects_placed",
-    "removal_rate",
-    "collision_free_ratio",
-    "ctpg_ms_median",
-)
-"""``planners.csv`` columns: the run's ``summary.csv`` figures (rates as fractions, Wilson
-95 % interval) with the planner's checkpoint and training budget. ``ctpg_ms_median`` is a
+PLANNER_COLUMNS = ("planner", "model", "loss", "labels_per_image", "epochs", "width_scale")
+COLUMNS = (*PLANNER_COLUMNS, *(c for c in SUMMARY_COLUMNS if c != "planner"))
+"""``planners.csv`` columns: the planner's checkpoint and training budget, then every column
+of the cell's ``summary.csv`` (rates as fractions, Wilson 95 % interval). ``ctpg_ms_median`` is a
 timing, measured while the cells' workers share the CPU (``graspbench bench`` gives it on
 an idle machine)."""
 
