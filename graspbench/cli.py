@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -966,8 +967,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame) -> None:
+    # A SIGTERM (kill, a job scheduler) takes the Ctrl-C path: worker pools are terminated
+    # and what was written stays intact, instead of orphaned workers running on.
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``graspbench`` console script; returns the exit status."""
+    signal.signal(signal.SIGTERM, _terminate)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
@@ -991,6 +999,14 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"graspbench: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Commands that write row by row say where their rows are; the others stop here.
+        print(
+            "graspbench: interrupted; finished rows, shards and runs are kept, "
+            "rerunning the command (with --resume where it has one) continues",
+            file=sys.stderr,
+        )
+        return 130
     except Exception as exc:  # anything unforeseen still ends in one line, not a traceback
         if args.debug:
             raise

@@ -52,3 +52,37 @@ def test_bad_arguments_are_one_line_errors(args, message):
     assert result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in lines[0]
+
+
+def test_sigterm_stops_a_run_like_ctrl_c(tmp_path):
+    """A killed run ends with the one-line interrupt message, its rows intact."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "graspbench.cli",
+            "run",
+            "--planner",
+            "random",
+            "--protocol",
+            "isolated",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (out / "trials.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert (out / "trials.csv").read_text().startswith("protocol,")
