@@ -415,9 +415,10 @@ def _experiment(args: argparse.Namespace) -> int:
             if args.clutter_data is None:
                 raise ExperimentError("experiment clutter needs --clutter-data DIR")
             grid = paper.clutter_grid(args.clutter_data)
-        else:
+        elif args.name == "labels":
             grid = paper.labels_grid(subset_images=args.subset_images)
-            grid = grid if args.name == "labels" else paper.sam_grid()
+        else:
+            grid = paper.sam_grid()
         tables = {"labels": paper.LABELS_TABLE, "sam": paper.SAM_TABLE}
         table = args.table or tables.get(args.name, paper.CLUTTER_TABLE)
         rows = paper.run_table(grid, settings, table, command, seeds=seeds)

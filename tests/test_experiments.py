@@ -247,6 +247,15 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
         cwd=tmp_path,
     )
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    # A bad protocol or object set is refused before anything trains.
+    for option, value in (("--sim-protocol", "nope"), ("--sim-objects", "nope")):
+        bad = subprocess.run(
+            [*base, "sam", *common, option, value, "--table", str(tmp_path / "bad.csv")],
+            capture_output=True,
+            text=True,
+        )
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+        assert "nope" in bad.stderr and not (tmp_path / "bad.csv.partial").exists()
     assert not (tmp_path / "results").exists()  # nothing written, not even a partial table
 
 

@@ -13,7 +13,7 @@ import csv
 import json
 import shutil
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tqdm import tqdm
@@ -129,6 +129,7 @@ class ExperimentSettings:
         protocol: Protocol of the simulated evaluation (name or TOML path).
         objects: Object set of that protocol (None: the protocol's own).
         overwrite: Retrain runs whose folder holds a run with other settings.
+        widths: Width scales tried when choosing a run's scale.
     """
 
     data: Path
@@ -141,7 +142,7 @@ class ExperimentSettings:
     protocol: str = "isolated"
     objects: str | None = None
     overwrite: bool = False
-    widths: tuple[float, ...] = field(default=WIDTH_SCALES)
+    widths: tuple[float, ...] = WIDTH_SCALES
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.workers < 1:
@@ -339,11 +340,16 @@ def run_grid(
 
     Raises:
         DatasetError: If the dataset cannot be read.
+        ProtocolError / UnknownObjectSetError: If the simulated evaluation's protocol or
+            object set is unusable (checked here, not after the first training).
         ExperimentError: If a run is listed twice or its folder holds a run made with
             other settings.
     """
     from graspbench.learning.checkpoint import manifest_hash
+    from graspbench.protocols.spec import load_protocol
+    from graspbench.sim.objectsets import object_set
 
+    object_set(load_protocol(settings.protocol).with_overrides(objects=settings.objects).objects)
     specs = list(specs)
     if len(set(specs)) != len(specs):
         raise ExperimentError("an experiment lists the same run twice")

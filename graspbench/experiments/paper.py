@@ -38,9 +38,9 @@ CLUTTER_TABLE = Path("results/clutter_ablation.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
 PLOT_LOSSES = ("mlgsl", "imgmse")
+"""Losses drawn against K in the data-efficiency plot."""
 SMALL_SET = "small"
 """Line style key of the small-dataset runs in the plot: markers only."""
-"""Losses drawn against K in the data-efficiency plot."""
 
 
 def labels_grid(
