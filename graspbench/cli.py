@@ -9,9 +9,10 @@ from pathlib import Path
 
 from graspbench import __version__
 from graspbench.dataset.storage import DatasetError
-from graspbench.experiments.grid import ExperimentError, ExperimentSettings
+from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
 from graspbench.learning.config import (
     ARCHITECTURES,
+    INITS,
     LOSSES,
     SAM_PLACEMENTS,
     CheckpointError,
@@ -149,6 +150,7 @@ def _train(args: argparse.Namespace) -> int:
             epochs=args.epochs,
             seed=args.seed,
             sam=args.sam,
+            init=args.init,
             batch_size=args.batch_size,
             lr=args.lr,
             images=args.images,
@@ -289,6 +291,13 @@ def _add_learning(commands) -> None:
         type=_positive(1),
         help="validate on at most N images per epoch (default: all)",
     )
+    train.add_argument(
+        "--init",
+        choices=INITS,
+        default=defaults.init,
+        help="weight initialisation: PyTorch's defaults or He normal for the ReLU layers "
+        "(default: %(default)s)",
+    )
     train.add_argument("--no-augment", action="store_true", help="no random rotation and zoom")
     train.add_argument("--threads", type=_positive(1), help="torch CPU threads")
     train.add_argument(
@@ -402,9 +411,12 @@ def _experiment(args: argparse.Namespace) -> int:
         protocol=args.sim_protocol or ("clutter" if args.name == "clutter" else "isolated"),
         objects=args.sim_objects,
         overwrite=args.overwrite,
+        init=args.init,
     )
     command = "graspbench " + " ".join(args.argv)
     if args.name == "planners":
+        if args.init != DEFAULT_INIT:
+            raise ExperimentError("--init applies to labels, sam and clutter, not planners")
         table = args.table or planners.PLANNERS_TABLE
         rows = planners.planner_table(
             _names(args.planners), _names(args.protocols), settings, table
@@ -524,6 +536,13 @@ def _add_experiment(commands) -> None:
         "--protocols",
         default=",".join(PROTOCOL_CELLS),
         help="planners: comma-separated protocols, NAME or NAME:OBJECTS (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--init",
+        choices=INITS,
+        default=defaults.init,
+        help="labels, sam, clutter: weight initialisation of every run; other than the "
+        "default, run folders and rows say it (default: %(default)s)",
     )
     experiment.add_argument(
         "--overwrite",

@@ -141,6 +141,18 @@ def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path
     assert record.exists()
 
 
+def test_another_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):
+    default = _settings(small_dataset, tmp_path)
+    kaiming = _settings(small_dataset, tmp_path, init="kaiming")
+    assert run_folder(SPECS[0], kaiming).name.startswith(SPECS[0].name + "-init_kaiming-")
+    assert run_folder(SPECS[0], default).name.startswith(SPECS[0].name + "-e1-")
+    [row] = run_table(SPECS[:1], kaiming, tmp_path / "k.csv", "x", progress=False)
+    assert row["init"] == "kaiming" and _read(tmp_path / "k.csv")[0]["init"] == "kaiming"
+    assert not run_folder(SPECS[0], default).exists()
+    with pytest.raises(ExperimentError, match="unknown init"):
+        _settings(small_dataset, tmp_path, init="xavier")
+
+
 def test_an_interrupted_table_is_left_partial_and_never_complete(tmp_path, small_dataset):
     table = tmp_path / "t.csv"
 
@@ -240,6 +252,10 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     )
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr
+    other_init = subprocess.run(
+        [*base, "planners", *common, "--init", "kaiming"], capture_output=True, text=True
+    )
+    assert other_init.returncode == 2 and "not planners" in other_init.stderr
     missing = subprocess.run(
         [*base, "labels", "--data", str(tmp_path / "none")],
         capture_output=True,

@@ -56,6 +56,42 @@ def test_fcn_maps_have_the_input_size(sam):
     assert forward_maps(model, torch.zeros(1, 1, 30, 30))["q"].shape == (1, 1, 30, 30)
 
 
+def _bottleneck_contrast(model: torch.nn.Module) -> float:
+    """Spatial spread of the features after the dilated layers for a 4 cm box on a table."""
+    depth = torch.full((1, 1, 64, 64), 0.5)
+    depth[..., 24:40, 20:44] = 0.46
+    up = next(
+        i
+        for i, layer in enumerate(model.features)
+        if isinstance(layer, torch.nn.ConvTranspose2d | torch.nn.UpsamplingBilinear2d)
+    )
+    with torch.no_grad():
+        return float(model.features[:up](preprocess(depth)).std(dim=(2, 3)).mean())
+
+
+@pytest.mark.parametrize("arch", ["fcn", "ggcnn2"])
+def test_kaiming_init_is_seeded_and_carries_the_scene_to_the_heads(arch):
+    torch.manual_seed(0)
+    pytorch = build_model(arch)
+    torch.manual_seed(0)
+    kaiming = build_model(arch, init="kaiming")
+    torch.manual_seed(0)
+    again = build_model(arch, init="kaiming")
+    for a, b in zip(kaiming.state_dict().values(), again.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    first = kaiming.features[0]
+    fan_in = first.weight[0].numel()
+    assert float(first.weight.std()) == pytest.approx(math.sqrt(2.0 / fan_in), rel=0.1)
+    assert not first.bias.any()
+    assert kaiming.heads.q.bias.any()  # the heads keep PyTorch's default
+    # He's scale carries the box through the ReLU layers; the default leaves a few times less.
+    assert _bottleneck_contrast(kaiming) > 3 * _bottleneck_contrast(pytorch)
+    with pytest.raises(ValueError, match="valid are pytorch, kaiming"):
+        build_model(arch, init="xavier")
+    with pytest.raises(ValueError, match="unknown init"):
+        TrainArgs(data=".", out="x.pt", init="xavier")
+
+
 def test_preprocess_measures_height_above_the_table():
     depth = torch.full((1, 1, 8, 8), 0.5)
     depth[0, 0, 2, 2] = 0.4

@@ -19,7 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from graspbench.dataset.storage import read_manifest
-from graspbench.learning.config import ARCHITECTURES, LOSSES, SAM_PLACEMENTS
+from graspbench.learning.config import ARCHITECTURES, INITS, LOSSES, SAM_PLACEMENTS
 from graspbench.parallel import ordered_map
 
 RESULT = "result.json"
@@ -30,6 +30,8 @@ SIM_FOLDER = "sim"
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`)."""
+DEFAULT_INIT = INITS[0]
+"""PyTorch's default initialisation, which every shipped checkpoint and cached run used."""
 MLGSL_WIDTH_WEIGHT = 100.0
 """Width-term weight of the ``mlgsl`` loss, as for the shipped ``mlgsl.pt`` (its model card
 says why: the NLL term dwarfs a width MSE in units of 150 px). The MSE losses keep 1."""
@@ -42,6 +44,7 @@ ROW_COLUMNS = (
     "images",
     "epochs",
     "seed",
+    "init",
     "best_epoch",
     "top1",
     "top5",
@@ -130,6 +133,8 @@ class ExperimentSettings:
         objects: Object set of that protocol (None: the protocol's own).
         overwrite: Retrain runs whose folder holds a run with other settings.
         widths: Width scales tried when choosing a run's scale.
+        init: Weight initialisation of every run (one of ``INITS``); a run folder's name
+            says it when it is not PyTorch's default.
     """
 
     data: Path
@@ -143,8 +148,11 @@ class ExperimentSettings:
     objects: str | None = None
     overwrite: bool = False
     widths: tuple[float, ...] = WIDTH_SCALES
+    init: str = DEFAULT_INIT
 
     def __post_init__(self) -> None:
+        if self.init not in INITS:
+            raise ExperimentError(f"unknown init '{self.init}': valid are {', '.join(INITS)}")
         if self.epochs < 1 or self.workers < 1:
             raise ExperimentError("epochs and workers must be at least 1")
         if self.physical_images < 0 or self.scale_images < 1:
@@ -159,7 +167,8 @@ def width_weight(loss: str) -> float:
 def run_folder(spec: RunSpec, settings: ExperimentSettings) -> Path:
     """Where a run's checkpoint, epoch log, protocol tables and ``result.json`` live."""
     sim = Path(settings.protocol).stem + (f"_{settings.objects}" if settings.objects else "")
-    return Path(settings.runs) / f"{spec.name}-e{settings.epochs}-s{settings.seed}-{sim}"
+    init = "" if settings.init == DEFAULT_INIT else f"-init_{settings.init}"
+    return Path(settings.runs) / f"{spec.name}{init}-e{settings.epochs}-s{settings.seed}-{sim}"
 
 
 def run_data(spec: RunSpec, settings: ExperimentSettings) -> Path:
@@ -174,6 +183,7 @@ def run_key(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict
         "data_hash": data_hash,
         "epochs": settings.epochs,
         "seed": settings.seed,
+        "init": settings.init,
         "width_weight": width_weight(spec.loss),
         "physical_images": settings.physical_images,
         "scale_images": settings.scale_images,
@@ -230,6 +240,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
             epochs=settings.epochs,
             seed=settings.seed,
             sam=spec.sam,
+            init=settings.init,
             images=spec.images,
             threads=1,
             width_weight=width_weight(spec.loss),
@@ -273,6 +284,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "images": meta["dataset"]["train_images"],
         "epochs": settings.epochs,
         "seed": settings.seed,
+        "init": settings.init,
         "best_epoch": meta["metrics"]["epoch"],
         "top1": scores.top1,
         "top5": scores.top5,

@@ -9,6 +9,9 @@ ARCHITECTURES = ("fcn", "ggcnn2")
 SAM_PLACEMENTS = ("none", "down", "up", "all")
 """Where the FCN has spatial attention blocks (the paper's ablation)."""
 LOSSES = ("mlgsl", "imgmse", "pixmse", "mlgsl_log")
+INITS = ("pytorch", "kaiming")
+"""Weight initialisations: PyTorch's layer defaults (what the shipped checkpoints used), or
+He/Kaiming normal for the ReLU layers with zero biases (see ``models.build_model``)."""
 
 
 class CheckpointError(ValueError):
@@ -36,6 +39,7 @@ class TrainArgs:
         epochs: Passes over the training images.
         seed: Seeds initialisation, shuffling, the K-label choice and augmentation.
         sam: SAM block placement of the FCN.
+        init: Weight initialisation, one of :data:`INITS`.
         batch_size: Images per step.
         lr: Adam learning rate.
         images: Train on only the first this many training images.
@@ -60,6 +64,7 @@ class TrainArgs:
     epochs: int = 20
     seed: int = 0
     sam: str = "none"
+    init: str = "pytorch"
     batch_size: int = 16
     lr: float = 1e-3
     images: int | None = None
@@ -80,6 +85,8 @@ class TrainArgs:
             raise TrainingError(f"unknown loss '{self.loss}': valid are {', '.join(LOSSES)}")
         if self.sam not in SAM_PLACEMENTS:
             raise TrainingError(f"unknown SAM placement '{self.sam}'")
+        if self.init not in INITS:
+            raise TrainingError(f"unknown init '{self.init}': valid are {', '.join(INITS)}")
         if self.arch == "ggcnn2" and self.sam != "none":
             raise TrainingError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:

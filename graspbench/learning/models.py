@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from graspbench.learning.config import ARCHITECTURES, SAM_PLACEMENTS
+from graspbench.learning.config import ARCHITECTURES, INITS, SAM_PLACEMENTS
 
 Q_ACTIVATIONS = ("sigmoid", "linear")
 """How the raw ``q`` map becomes a quality: the MLGSL losses need Q in (0, 1) (sigmoid);
@@ -169,20 +169,34 @@ class GGCNN2(nn.Module):
         return self.heads(self.features(x))
 
 
-def build_model(arch: str, sam: str = "none") -> nn.Module:
-    """A freshly initialised network.
+def build_model(arch: str, sam: str = "none", init: str = "pytorch") -> nn.Module:
+    """A freshly initialised network (drawn from torch's global generator).
 
     Args:
         arch: ``fcn`` or ``ggcnn2``.
         sam: SAM placement of the FCN (``none`` for GG-CNN2).
+        init: ``pytorch`` keeps every layer's default; ``kaiming`` draws each convolution
+            that feeds a ReLU from He's normal distribution with a zero bias (heads and SAM
+            gates keep the default).
     """
+    if init not in INITS:
+        raise ValueError(f"unknown init '{init}': valid are {', '.join(INITS)}")
     if arch == "fcn":
-        return FCN(sam)
-    if arch == "ggcnn2":
+        model: nn.Module = FCN(sam)
+    elif arch == "ggcnn2":
         if sam != "none":
             raise ValueError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
-        return GGCNN2()
-    raise ValueError(f"unknown architecture '{arch}': valid are {', '.join(ARCHITECTURES)}")
+        model = GGCNN2()
+    else:
+        raise ValueError(f"unknown architecture '{arch}': valid are {', '.join(ARCHITECTURES)}")
+    if init == "kaiming":
+        # PyTorch's default scales weights for a linear layer; through eight ReLU layers it
+        # leaves the input's spatial contrast at a few per cent of the biases at the heads.
+        for layer in model.features:
+            if isinstance(layer, nn.Conv2d | nn.ConvTranspose2d):
+                nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+                nn.init.zeros_(layer.bias)
+    return model
 
 
 def quality(raw_q: torch.Tensor, activation: str) -> torch.Tensor:

@@ -85,7 +85,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     val_set = GraspDataset(data, "val", labels_per_image=None, val_fraction=args.val_fraction)
     if args.val_images is not None:
         val_set.indices = val_set.indices[: args.val_images]
-    model = build_model(args.arch, args.sam)
+    model = build_model(args.arch, args.sam, args.init)
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_fn = loss_function(args.loss)
     weights = LossWeights(angle=args.angle_weight, width=args.width_weight)
@@ -96,6 +96,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     meta = {
         "arch": args.arch,
         "sam": args.sam,
+        "init": args.init,
         "loss": args.loss,
         "q_activation": q_activation,
         "labels_per_image": args.labels_per_image,
