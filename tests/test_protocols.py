@@ -11,6 +11,7 @@ from graspbench.protocols.compare import ReportError, compare_runs, markdown_rep
 from graspbench.protocols.metrics import significantly_lower, wilson_interval
 from graspbench.protocols.runner import RunError, run_protocol, units_of
 from graspbench.protocols.spec import ProtocolError, load_protocol, protocol_names
+from graspbench.protocols.tables import failure_causes, read_trials
 from graspbench.sim.gripper import MAX_OPENING_M
 
 TIMING_COLUMNS = ("plan_ms",)
@@ -137,7 +138,27 @@ def test_same_seed_same_tables_for_any_worker_count_and_compare_passes(tiny):
     assert not regressed and len(lines) == 2  # success and removal rates
     summary = (tiny / "a" / "summary.csv").read_text().splitlines()
     assert summary[0].startswith("protocol,objects,planner,attempts,successes,success_rate")
-    assert "| random | tiny_clutter | primitives |" in markdown_report([tiny / "a"])
+    report = markdown_report([tiny / "a"])
+    assert "| random | tiny_clutter | primitives |" in report
+    f = failure_causes(read_trials(tiny / "a"))
+    assert report.rstrip().endswith(f"| {f['failures']}: {f['collision']}, {f['repeated']} |")
+    assert f["failures"] == len(a) - sum(int(row["success"]) for row in a)
+
+
+def test_failures_are_broken_down_into_collisions_and_repeats():
+    def row(round_, success, collision, u, v):
+        return {"round": round_, "success": success, "collision": collision, "u": u, "v": v}
+
+    rows = [
+        row("0", "0", "0", "40", "40"),
+        row("0", "0", "0", "43", "44"),  # within 5 px of a failure: a repeat
+        row("0", "0", "1", "60", "40"),  # moved on, and collided
+        row("0", "1", "0", "61", "40"),  # a success never counts
+        row("0", "0", "0", "61", "41"),  # after a success: not a repeat
+        row("1", "0", "0", "61", "41"),  # a new round starts afresh
+    ]
+    assert failure_causes(rows) == {"failures": 5, "collision": 1, "repeated": 1}
+    assert failure_causes([]) == {"failures": 0, "collision": 0, "repeated": 0}
 
 
 def test_compare_flags_an_injected_regression(tiny):

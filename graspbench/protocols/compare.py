@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from graspbench.protocols.metrics import significantly_lower
-from graspbench.protocols.tables import CONFIG, TRIALS, read_trials, summarise
+from graspbench.protocols.tables import CONFIG, TRIALS, failure_causes, read_trials, summarise
 
 TIMING_SUFFIXES = ("_ms", "_s")
 """Columns ending so hold timings, the only values two runs of one seed may differ in."""
@@ -28,19 +28,21 @@ def load_summary(folder: Path) -> dict:
 
 
 def markdown_report(folders: list[Path]) -> str:
-    """A markdown table with one row per run."""
+    """A markdown table with one row per run (failures: see ``tables.failure_causes``)."""
     lines = [
         "| run | planner | protocol | objects | attempts | success rate (95 % CI) "
-        "| removal rate | CTPG median ms | collision-free |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| removal rate | CTPG median ms | collision-free | failures: collided, repeated |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for folder in folders:
         s = load_summary(folder)
+        f = failure_causes(read_trials(folder))
         removal = f"{s['removal_rate']:.3f}" if s["removal_rate"] != "" else "-"
         lines.append(
             f"| {folder} | {s['planner']} | {s['protocol']} | {s['objects']} | {s['attempts']} "
             f"| {s['success_rate']:.3f} ({s['ci_low']:.3f}-{s['ci_high']:.3f}) | {removal} "
-            f"| {s['ctpg_ms_median']:.2f} | {s['collision_free_ratio']:.3f} |"
+            f"| {s['ctpg_ms_median']:.2f} | {s['collision_free_ratio']:.3f} "
+            f"| {f['failures']}: {f['collision']}, {f['repeated']} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -40,6 +40,9 @@ grasped and removed."""
 PER_OBJECT_COLUMNS = ("object", "attempts", "successes", "success_rate", "ci_low", "ci_high")
 P95 = 95
 """Percentile of the CTPG tail figure."""
+REPEAT_RADIUS_PX = 5.0
+"""A failed attempt whose grasp centre lies within this many pixels of the previous
+attempt of its round, which failed too, repeats that attempt."""
 
 
 def read_trials(folder: Path) -> list[dict]:
@@ -77,6 +80,33 @@ def summarise(rows: list[dict]) -> dict:
             1 - sum(int(r["collision"]) for r in rows) / attempts if attempts else 0.0
         ),
     }
+
+
+def failure_causes(rows: list[dict]) -> dict[str, int]:
+    """Failed attempts, those that collided and those that repeated a failure.
+
+    Returns:
+        ``failures``; ``collision``: failures that touched the table or a non-target object
+        before closing; ``repeated``: failures within :data:`REPEAT_RADIUS_PX` (image
+        pixels) of the previous attempt of the same round, itself a failure. A planner
+        that always takes the best grasp of an unchanged scene aims at the same place
+        again, and in a clutter round each such attempt counts towards its failure limit.
+    """
+    failures = collision = repeated = 0
+    previous: dict | None = None
+    for row in rows:
+        if previous is not None and previous["round"] != row["round"]:
+            previous = None
+        if not int(row["success"]):
+            failures += 1
+            collision += int(row["collision"])
+            if previous is not None and not int(previous["success"]):
+                shift = np.hypot(
+                    float(row["u"]) - float(previous["u"]), float(row["v"]) - float(previous["v"])
+                )
+                repeated += int(shift <= REPEAT_RADIUS_PX)
+        previous = row
+    return {"failures": failures, "collision": collision, "repeated": repeated}
 
 
 def per_object(rows: list[dict]) -> list[dict]:
