@@ -429,11 +429,21 @@ def _experiment(args: argparse.Namespace) -> int:
             grid = paper.clutter_grid(args.clutter_data)
         elif args.name == "labels":
             grid = paper.labels_grid(subset_images=args.subset_images)
+        elif args.name == "init":
+            if args.init != DEFAULT_INIT:
+                raise ExperimentError("experiment init trains every run under each --init")
+            grid = paper.init_grid()
         else:
             grid = paper.sam_grid()
-        tables = {"labels": paper.LABELS_TABLE, "sam": paper.SAM_TABLE}
-        table = args.table or tables.get(args.name, paper.CLUTTER_TABLE)
-        rows = paper.run_table(grid, settings, table, command, seeds=seeds)
+        tables = {
+            "labels": paper.LABELS_TABLE,
+            "sam": paper.SAM_TABLE,
+            "clutter": paper.CLUTTER_TABLE,
+            "init": paper.INIT_TABLE,
+        }
+        table = args.table or tables[args.name]
+        inits = INITS if args.name == "init" else None
+        rows = paper.run_table(grid, settings, table, command, seeds=seeds, inits=inits)
         if args.name == "labels":
             print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
     print(f"{len(rows)} rows written to {table}")
@@ -455,11 +465,12 @@ def _add_experiment(commands) -> None:
     )
     experiment.add_argument(
         "name",
-        choices=("labels", "sam", "clutter", "planners"),
+        choices=("labels", "sam", "clutter", "init", "planners"),
         help="labels: losses x labels per image (results/data_efficiency.csv and .png); "
         "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
-        "data on the clutter protocol (results/clutter_ablation.csv); planners: every "
-        "planner on every protocol (results/planners.csv)",
+        "data on the clutter protocol (results/clutter_ablation.csv); init: the plateau-bound "
+        "MLGSL runs and ImgMSE K 2 under each initialisation (results/init.csv); planners: "
+        "every planner on every protocol (results/planners.csv)",
     )
     experiment.add_argument(
         "--data", type=Path, required=True, help="dataset the runs train and validate on"
@@ -542,7 +553,7 @@ def _add_experiment(commands) -> None:
         choices=INITS,
         default=defaults.init,
         help="labels, sam, clutter: weight initialisation of every run; other than the "
-        "default, run folders and rows say it (default: %(default)s)",
+        "default, run folders and rows say it; init uses each (default: %(default)s)",
     )
     experiment.add_argument(
         "--overwrite",

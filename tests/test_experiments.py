@@ -18,7 +18,13 @@ from graspbench.experiments.grid import (
     run_folder,
     run_grid,
 )
-from graspbench.experiments.paper import labels_grid, plot_labels, run_table, sam_grid
+from graspbench.experiments.paper import (
+    init_grid,
+    labels_grid,
+    plot_labels,
+    run_table,
+    sam_grid,
+)
 from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
 from graspbench.experiments.planners import planner_table
 
@@ -87,8 +93,18 @@ def test_grids_follow_the_paper():
     ]
     assert {r.arch for r in runs} == {"fcn"}
     assert [r.sam for r in sam_grid()] == ["none", "down", "up", "all"]
-    # The SAM ablation's first run is the data-efficiency MLGSL K = 2 run, so it is shared.
+    # The SAM ablation's first run is the data-efficiency MLGSL K = 2 run, so it is shared;
+    # the init experiment's runs are all in labels or sam (so cached for PyTorch's init).
     assert sam_grid()[0] == runs[0]
+    assert set(init_grid()) <= set(runs) | set(sam_grid())
+    assert [(r.loss, r.labels_per_image, r.sam) for r in init_grid()] == [
+        ("mlgsl", 2, "none"),
+        ("mlgsl", 4, "none"),
+        ("mlgsl", 16, "none"),
+        ("mlgsl", 2, "down"),
+        ("mlgsl", 2, "all"),
+        ("imgmse", 2, "none"),
+    ]
 
 
 def test_a_table_is_the_same_with_one_or_two_workers_and_reuses_its_runs(tmp_path, small_dataset):
@@ -141,14 +157,17 @@ def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path
     assert record.exists()
 
 
-def test_another_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):
+def test_each_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):
     default = _settings(small_dataset, tmp_path)
     kaiming = _settings(small_dataset, tmp_path, init="kaiming")
     assert run_folder(SPECS[0], kaiming).name.startswith(SPECS[0].name + "-init_kaiming-")
     assert run_folder(SPECS[0], default).name.startswith(SPECS[0].name + "-e1-")
-    [row] = run_table(SPECS[:1], kaiming, tmp_path / "k.csv", "x", progress=False)
-    assert row["init"] == "kaiming" and _read(tmp_path / "k.csv")[0]["init"] == "kaiming"
-    assert not run_folder(SPECS[0], default).exists()
+    rows = run_table(
+        SPECS[:1], default, tmp_path / "i.csv", "x", progress=False, inits=["pytorch", "kaiming"]
+    )
+    assert [r["init"] for r in rows] == ["pytorch", "kaiming"]
+    assert [r["init"] for r in _read(tmp_path / "i.csv")] == ["pytorch", "kaiming"]
+    assert run_folder(SPECS[0], default).is_dir() and run_folder(SPECS[0], kaiming).is_dir()
     with pytest.raises(ExperimentError, match="unknown init"):
         _settings(small_dataset, tmp_path, init="xavier")
 
@@ -252,10 +271,11 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     )
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr
-    other_init = subprocess.run(
-        [*base, "planners", *common, "--init", "kaiming"], capture_output=True, text=True
-    )
-    assert other_init.returncode == 2 and "not planners" in other_init.stderr
+    for name, message in (("planners", "not planners"), ("init", "under each --init")):
+        other_init = subprocess.run(
+            [*base, name, *common, "--init", "kaiming"], capture_output=True, text=True
+        )
+        assert other_init.returncode == 2 and message in other_init.stderr
     missing = subprocess.run(
         [*base, "labels", "--data", str(tmp_path / "none")],
         capture_output=True,

@@ -4,8 +4,9 @@
 1,000-image subset, and PixMSE and MLGSL+Log at K = 16; ``sam``: MLGSL at K = 2 with SAM
 blocks on no, the down, the up or all layers; ``clutter``: MLGSL at K = 2 trained on as many
 single-object images as on a collision-free clutter dataset, both evaluated on the clutter
-protocol. Every run is the paper's FCN (the paper compares losses on its own
-network), trained with the same budget.
+protocol; ``init``: the MLGSL runs of ``labels`` and ``sam`` and ImgMSE at K = 2, under
+PyTorch's default initialisation and He's. Every run is the paper's FCN (the paper compares
+losses on its own network), trained with the same budget.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ SUBSET_IMAGES = 1000
 LABELS_TABLE = Path("results/data_efficiency.csv")
 SAM_TABLE = Path("results/sam.csv")
 CLUTTER_TABLE = Path("results/clutter_ablation.csv")
+INIT_TABLE = Path("results/init.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
 PLOT_LOSSES = ("mlgsl", "imgmse")
@@ -56,6 +58,18 @@ def labels_grid(
 def sam_grid() -> list[RunSpec]:
     """The runs of ``experiment sam``: MLGSL, K = 2, each SAM placement."""
     return [RunSpec("mlgsl", SAM_LABELS, sam=sam) for sam in SAM_PLACEMENTS]
+
+
+def init_grid() -> list[RunSpec]:
+    """The runs of ``experiment init``, each trained under every initialisation.
+
+    MLGSL at K = 2, 4 and 16 and with SAM blocks on the down and on all layers (the runs
+    whose outcome the uniform plateau decided), and ImgMSE at K = 2 (whether the baseline's
+    collapse depends on the initialisation).
+    """
+    runs = [RunSpec("mlgsl", k) for k in LABEL_COUNTS]
+    runs += [RunSpec("mlgsl", SAM_LABELS, sam=sam) for sam in ("down", "all")]
+    return runs + [RunSpec("imgmse", SAM_LABELS)]
 
 
 def clutter_grid(clutter_data: Path) -> list[RunSpec]:
@@ -82,6 +96,7 @@ def run_table(
     command: str,
     progress: bool = True,
     seeds: Sequence[int] | None = None,
+    inits: Sequence[str] | None = None,
 ) -> list[dict]:
     """Run (or reuse) every run, write ``table`` row by row and the command beside it.
 
@@ -93,9 +108,16 @@ def run_table(
         progress: Show a progress bar.
         seeds: Repeat the runs with each seed, one block of rows per seed (default: the
             settings' seed only).
+        inits: Repeat the runs (of each seed) with each initialisation, one block of rows
+            each (default: the settings' initialisation only).
     """
     seeds = list(seeds) if seeds else [settings.seed]
-    grids = [run_grid(specs, replace(settings, seed=seed), progress) for seed in seeds]
+    inits = list(inits) if inits else [settings.init]
+    grids = [
+        run_grid(specs, replace(settings, seed=seed, init=init), progress)
+        for seed in seeds
+        for init in inits
+    ]
     rows = write_rows(table, ROW_COLUMNS, chain.from_iterable(grids))
     write_command(table, command)
     return rows
