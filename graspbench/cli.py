@@ -469,7 +469,7 @@ def _add_experiment(commands) -> None:
         help="labels: losses x labels per image (results/data_efficiency.csv and .png); "
         "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
         "data on the clutter protocol (results/clutter_ablation.csv); init: the plateau-bound "
-        "MLGSL runs and ImgMSE K 2 under each initialisation (results/init.csv); planners: "
+        "MLGSL runs and a control under each initialisation (results/init.csv); planners: "
         "every planner on every protocol (results/planners.csv)",
     )
     experiment.add_argument(

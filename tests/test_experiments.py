@@ -100,10 +100,8 @@ def test_grids_follow_the_paper():
     assert [(r.loss, r.labels_per_image, r.sam) for r in init_grid()] == [
         ("mlgsl", 2, "none"),
         ("mlgsl", 4, "none"),
-        ("mlgsl", 16, "none"),
         ("mlgsl", 2, "down"),
         ("mlgsl", 2, "all"),
-        ("imgmse", 2, "none"),
     ]
 
 

@@ -4,7 +4,7 @@
 1,000-image subset, and PixMSE and MLGSL+Log at K = 16; ``sam``: MLGSL at K = 2 with SAM
 blocks on no, the down, the up or all layers; ``clutter``: MLGSL at K = 2 trained on as many
 single-object images as on a collision-free clutter dataset, both evaluated on the clutter
-protocol; ``init``: the MLGSL runs of ``labels`` and ``sam`` and ImgMSE at K = 2, under
+protocol; ``init``: the MLGSL runs that the uniform plateau decided, and a control, under
 PyTorch's default initialisation and He's. Every run is the paper's FCN (the paper compares
 losses on its own network), trained with the same budget.
 """
@@ -63,13 +63,12 @@ def sam_grid() -> list[RunSpec]:
 def init_grid() -> list[RunSpec]:
     """The runs of ``experiment init``, each trained under every initialisation.
 
-    MLGSL at K = 2, 4 and 16 and with SAM blocks on the down and on all layers (the runs
-    whose outcome the uniform plateau decided), and ImgMSE at K = 2 (whether the baseline's
-    collapse depends on the initialisation).
+    MLGSL at K = 4 and with SAM blocks on the down and on all layers (the 3-epoch runs that
+    the uniform plateau decided with PyTorch's initialisation), and MLGSL at K = 2, which
+    left the plateau in its first epoch, as the control.
     """
-    runs = [RunSpec("mlgsl", k) for k in LABEL_COUNTS]
-    runs += [RunSpec("mlgsl", SAM_LABELS, sam=sam) for sam in ("down", "all")]
-    return runs + [RunSpec("imgmse", SAM_LABELS)]
+    runs = [RunSpec("mlgsl", k) for k in LABEL_COUNTS[:2]]
+    return runs + [RunSpec("mlgsl", SAM_LABELS, sam=sam) for sam in ("down", "all")]
 
 
 def clutter_grid(clutter_data: Path) -> list[RunSpec]:
