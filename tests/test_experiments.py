@@ -98,9 +98,9 @@ def test_grids_follow_the_paper():
     assert sam_grid()[0] == runs[0]
     assert set(init_grid()) <= set(runs) | set(sam_grid())
     assert [(r.loss, r.labels_per_image, r.sam) for r in init_grid()] == [
-        ("mlgsl", 2, "none"),
         ("mlgsl", 4, "none"),
         ("mlgsl", 2, "down"),
+        ("mlgsl", 2, "none"),
         ("mlgsl", 2, "all"),
     ]
 

@@ -63,12 +63,16 @@ def sam_grid() -> list[RunSpec]:
 def init_grid() -> list[RunSpec]:
     """The runs of ``experiment init``, each trained under every initialisation.
 
-    MLGSL at K = 4 and with SAM blocks on the down and on all layers (the 3-epoch runs that
-    the uniform plateau decided with PyTorch's initialisation), and MLGSL at K = 2, which
-    left the plateau in its first epoch, as the control.
+    MLGSL at K = 4 and with SAM blocks on the down layers, then on all layers (the 3-epoch
+    runs that the uniform plateau decided with PyTorch's initialisation), and MLGSL at K = 2,
+    which left the plateau in its first epoch, as the control.
     """
-    runs = [RunSpec("mlgsl", k) for k in LABEL_COUNTS[:2]]
-    return runs + [RunSpec("mlgsl", SAM_LABELS, sam=sam) for sam in ("down", "all")]
+    return [
+        RunSpec("mlgsl", 4),
+        RunSpec("mlgsl", SAM_LABELS, sam="down"),
+        RunSpec("mlgsl", SAM_LABELS),
+        RunSpec("mlgsl", SAM_LABELS, sam="all"),
+    ]
 
 
 def clutter_grid(clutter_data: Path) -> list[RunSpec]:
