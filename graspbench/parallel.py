@@ -14,6 +14,7 @@ import os
 import signal
 import socket
 import tempfile
+import threading
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -165,6 +166,39 @@ def _pool_init(initializer: Callable[..., None], initargs: tuple) -> None:
     initializer(*initargs)
 
 
+class _HeldSignals:
+    """Holds Ctrl-C and SIGTERM while worker processes start; :meth:`release` raises then.
+
+    Interrupted while it writes a spawned worker's start-up data, the driver would leave
+    that worker to die on a truncated pickle, printing a traceback, and the workers already
+    started orphaned, since ``Pool`` cleans up only after an ``Exception``. Outside the main
+    thread, where signals cannot be caught, nothing is held.
+    """
+
+    HELD = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _HeldSignals:
+        if threading.current_thread() is threading.main_thread():
+            self.previous = {s: signal.signal(s, self._hold) for s in self.HELD}
+        return self
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+
+    def release(self) -> None:
+        """Raise KeyboardInterrupt if a signal arrived while held."""
+        if self.received:
+            raise KeyboardInterrupt
+
+
 def ordered_map(
     initializer: Callable[..., None],
     initargs: tuple,
@@ -209,8 +243,11 @@ def ordered_map(
                 finalizer()
         return
     context = multiprocessing.get_context("spawn")
-    with context.Pool(workers, _pool_init, (initializer, initargs)) as pool:
+    with _HeldSignals() as held:
+        pool = context.Pool(workers, _pool_init, (initializer, initargs))
+    with pool:
         try:
+            held.release()
             yield from pool.imap(function, items)
         except BaseException:
             pool.terminate()

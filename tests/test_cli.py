@@ -86,3 +86,25 @@ def test_sigterm_stops_a_run_like_ctrl_c(tmp_path):
     assert process.returncode == 130
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert (out / "trials.csv").read_text().startswith("protocol,")
+
+
+def test_a_signal_while_workers_start_stops_the_pool_with_no_worker_left(monkeypatch):
+    """The race behind a worker traceback on SIGTERM: a signal during the pool's start-up."""
+    import multiprocessing
+    import multiprocessing.pool
+    import os
+    import signal
+
+    from graspbench.parallel import ordered_map
+
+    start_workers = multiprocessing.pool.Pool._repopulate_pool
+
+    def start_then_interrupt(pool):
+        started = start_workers(pool)
+        os.kill(os.getpid(), signal.SIGINT)  # once workers are starting, as a user might
+        return started
+
+    monkeypatch.setattr(multiprocessing.pool.Pool, "_repopulate_pool", start_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        list(ordered_map(int, (), abs, [-1, -2, -3], 2))
+    assert multiprocessing.active_children() == []
