@@ -81,7 +81,7 @@ def test_kaiming_init_is_seeded_and_carries_the_scene_to_the_heads(arch):
         assert torch.equal(a, b)
     first = kaiming.features[0]
     fan_in = first.weight[0].numel()
-    assert float(first.weight.std()) == pytest.approx(math.sqrt(2.0 / fan_in), rel=0.1)
+    assert float(first.weight.detach().std()) == pytest.approx(math.sqrt(2.0 / fan_in), rel=0.1)
     assert not first.bias.any()
     assert kaiming.heads.q.bias.any()  # the heads keep PyTorch's default
     # He's scale carries the box through the ReLU layers; the default leaves a few times less.
