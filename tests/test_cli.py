@@ -4,12 +4,17 @@ import sys
 import pytest
 
 
+HANG_TIMEOUT_S = 600
+"""Only a guard against a hung command: a loaded 2-core machine ran the bench smoke test
+past 120 s."""
+
+
 def run_cli(*args):
     return subprocess.run(
         [sys.executable, "-m", "graspbench.cli", *args],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=HANG_TIMEOUT_S,
     )
 
 
