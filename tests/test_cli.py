@@ -3,7 +3,6 @@ import sys
 
 import pytest
 
-
 HANG_TIMEOUT_S = 600
 """Only a guard against a hung command: a loaded 2-core machine ran the bench smoke test
 past 120 s."""
