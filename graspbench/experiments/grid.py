@@ -19,7 +19,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from graspbench.dataset.storage import read_manifest
-from graspbench.learning.config import ARCHITECTURES, INITS, LOSSES, SAM_PLACEMENTS
+from graspbench.learning.config import (
+    ARCHITECTURES,
+    DEFAULT_INIT,
+    INITS,
+    LOSSES,
+    SAM_PLACEMENTS,
+)
 from graspbench.parallel import ordered_map
 
 RESULT = "result.json"
@@ -30,8 +36,6 @@ SIM_FOLDER = "sim"
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`)."""
-DEFAULT_INIT = INITS[0]
-"""PyTorch's default initialisation, which every shipped checkpoint and cached run used."""
 MLGSL_WIDTH_WEIGHT = 100.0
 """Width-term weight of the ``mlgsl`` loss, as for the shipped ``mlgsl.pt`` (its model card
 says why: the NLL term dwarfs a width MSE in units of 150 px). The MSE losses keep 1."""

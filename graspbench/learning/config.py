@@ -12,6 +12,8 @@ LOSSES = ("mlgsl", "imgmse", "pixmse", "mlgsl_log")
 INITS = ("pytorch", "kaiming")
 """Weight initialisations: PyTorch's layer defaults (what the shipped checkpoints used), or
 He/Kaiming normal for the ReLU layers with zero biases (see ``models.build_model``)."""
+DEFAULT_INIT = INITS[0]
+"""PyTorch's default initialisation, which every shipped checkpoint and cached run used."""
 
 
 class CheckpointError(ValueError):
@@ -64,7 +66,7 @@ class TrainArgs:
     epochs: int = 20
     seed: int = 0
     sam: str = "none"
-    init: str = "pytorch"
+    init: str = DEFAULT_INIT
     batch_size: int = 16
     lr: float = 1e-3
     images: int | None = None

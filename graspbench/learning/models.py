@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from graspbench.learning.config import ARCHITECTURES, INITS, SAM_PLACEMENTS
+from graspbench.learning.config import ARCHITECTURES, DEFAULT_INIT, INITS, SAM_PLACEMENTS
 
 Q_ACTIVATIONS = ("sigmoid", "linear")
 """How the raw ``q`` map becomes a quality: the MLGSL losses need Q in (0, 1) (sigmoid);
@@ -169,7 +169,7 @@ class GGCNN2(nn.Module):
         return self.heads(self.features(x))
 
 
-def build_model(arch: str, sam: str = "none", init: str = "pytorch") -> nn.Module:
+def build_model(arch: str, sam: str = "none", init: str = DEFAULT_INIT) -> nn.Module:
     """A freshly initialised network (drawn from torch's global generator).
 
     Args:
@@ -190,8 +190,8 @@ def build_model(arch: str, sam: str = "none", init: str = "pytorch") -> nn.Modul
     else:
         raise ValueError(f"unknown architecture '{arch}': valid are {', '.join(ARCHITECTURES)}")
     if init == "kaiming":
-        # PyTorch's default scales weights for a linear layer; through eight ReLU layers it
-        # leaves the input's spatial contrast at a few per cent of the biases at the heads.
+        # PyTorch's default scales weights for a linear layer; after the dilated ReLU layers
+        # it leaves 4-15 % of the spatial contrast that He's scale keeps (6 seeds measured).
         for layer in model.features:
             if isinstance(layer, nn.Conv2d | nn.ConvTranspose2d):
                 nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
