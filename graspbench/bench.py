@@ -14,6 +14,7 @@ import numpy as np
 
 from graspbench.envs.planar_grasp import PlanarGraspEnv
 from graspbench.grasp import Grasp, wrap_angle
+from graspbench.protocols.tables import plural
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX, Camera, CameraIntrinsics
 from graspbench.sim.gripper import Gripper
 from graspbench.sim.objectsets import object_set
@@ -215,7 +216,7 @@ class LabellingBenchResult:
             f"{k} {100 * v / total:.0f} %" for k, v in sorted(self.stage_seconds.items()) if v
         )
         return [
-            f"labelling ({self.scenes}, {self.images} images, {self.workers} workers): "
+            f"labelling ({self.scenes}, {self.images} images, {plural(self.workers, 'worker')}): "
             f"{self.executed / self.seconds:.0f} executed attempts/s, "
             f"{self.candidates / self.seconds:.0f} candidates/s, "
             f"{self.labels / self.seconds:.0f} labels/s, {self.images / self.seconds:.2f} images/s",
@@ -344,7 +345,8 @@ class ProtocolBenchResult:
             f"{self.attempts / self.seconds:.1f} attempts/s"
         )
         return [
-            f"protocol {self.protocol} with {self.planner}, {self.workers} workers: {rate} "
+            f"protocol {self.protocol} with {self.planner}, {plural(self.workers, 'worker')}: "
+            f"{rate} "
             f"({self.units} units, {self.attempts} attempts in {self.seconds:.1f} s)"
         ]
 

@@ -9,25 +9,18 @@ from pathlib import Path
 
 from graspbench import __version__
 from graspbench.dataset.storage import DatasetError
+from graspbench.determinism import reexec_pinned
+from graspbench.errors import GraspbenchError
 from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
 from graspbench.learning.config import (
     ARCHITECTURES,
     INITS,
     LOSSES,
     SAM_PLACEMENTS,
-    CheckpointError,
     TrainArgs,
-    TrainingError,
 )
-from graspbench.parallel import ExecutorError
-from graspbench.planners import PlannerError
-from graspbench.protocols.ceiling import DEFAULT_CANDIDATES, CeilingError
-from graspbench.protocols.compare import ReportError
-from graspbench.protocols.runner import RunError
-from graspbench.protocols.spec import ProtocolError
+from graspbench.protocols.ceiling import DEFAULT_CANDIDATES
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
-from graspbench.sim.objects import ObjectLoadError
-from graspbench.sim.objectsets import UnknownObjectSetError
 
 DEFAULT_RUNS = "runs"
 """Default parent of run folders (git-ignored; results/ holds only reference tables)."""
@@ -65,7 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     out = args.out or Path(DEFAULT_RUNS) / f"{_safe(protocol.name)}-{_safe(args.planner)}"
     try:
-        summary = run_protocol(
+        run_protocol(
             protocol,
             args.planner,
             out,
@@ -81,7 +74,9 @@ def _run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    print(summary.read_text(), end="")
+    from graspbench.protocols.tables import format_summary, read_trials, summarise
+
+    print(format_summary(summarise(read_trials(out)), protocol.as_dict()), end="")
     print(f"tables written to {out}")
     return 0
 
@@ -126,8 +121,36 @@ def _add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _planner_option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> (key, value); the value is read as a TOML literal, else a string."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a Python name, got '{text}'")
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    try:
+        value = tomllib.loads(f"value = {raw}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def _add_planner_option_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--planner-option",
+        type=_planner_option,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword argument of the planner's constructor, repeatable (VALUE read as a "
+        'TOML literal: 3, 0.5, true, "text"; else as text), e.g. --planner-option top=5',
+    )
+
+
 def _planner_options(args: argparse.Namespace) -> dict:
-    options: dict = {}
+    options: dict = dict(getattr(args, "planner_option", None) or [])
     if getattr(args, "model", None) is not None:
         options["model"] = str(args.model)
     if getattr(args, "selection", None) is not None:
@@ -164,11 +187,16 @@ def _train(args: argparse.Namespace) -> int:
     )
     meta = result.meta
     metrics = meta["metrics"]
+    physical = metrics["val_physical_top1"]
+    physical_text = (
+        f"physical Top-1 {physical:.3f}"
+        if physical == physical  # NaN when no validation grasp was executed
+        else "physical Top-1 not measured (--physical-val 0)"
+    )
     print(
         f"best epoch {metrics['epoch']}: val Top-1 {metrics['val_top1']:.3f}, "
         f"Top-5 {metrics['val_top5']:.3f} on {metrics['val_images']} images, "
-        f"width error {metrics['val_width_mae_px']:.2f} px, "
-        f"physical Top-1 {metrics['val_physical_top1']:.3f}; "
+        f"width error {metrics['val_width_mae_px']:.2f} px, {physical_text}; "
         f"{meta['total_seconds']:.0f} s in all"
     )
     print(f"checkpoint {args.out}, epoch log {log_path(args.out)}")
@@ -385,6 +413,7 @@ def _add_learning(commands) -> None:
         type=_positive_float,
         help="learned planners: factor on the predicted width (default: the planner's)",
     )
+    _add_planner_option_argument(show)
     show.add_argument("--out", type=Path, required=True, help="PNG file to write")
     show.set_defaults(handler=_show)
 
@@ -400,15 +429,23 @@ def _experiment(args: argparse.Namespace) -> int:
         ) from None
     if not seeds:
         raise ExperimentError("--seeds names no seed")
+    trained_rows = args.name != "planners" or any(
+        name not in planners.SHIPPED for name in _names(args.planners)
+    )
+    if args.data is None and trained_rows:
+        raise ExperimentError(
+            f"experiment {args.name} needs --data DIR (the dataset its runs train on)"
+        )
     settings = ExperimentSettings(
-        data=args.data,
+        data=args.data or Path("."),
         runs=args.runs,
         epochs=args.epochs,
         seed=seeds[0],
         workers=args.workers,
         physical_images=args.physical_images,
         scale_images=args.scale_images,
-        protocol=args.sim_protocol or ("clutter" if args.name == "clutter" else "isolated"),
+        protocol=args.sim_protocol
+        or ("clutter-paper" if args.name == "clutter" else "isolated-paper"),
         objects=args.sim_objects,
         overwrite=args.overwrite,
         init=args.init,
@@ -473,7 +510,9 @@ def _add_experiment(commands) -> None:
         "every planner on every protocol (results/planners.csv)",
     )
     experiment.add_argument(
-        "--data", type=Path, required=True, help="dataset the runs train and validate on"
+        "--data",
+        type=Path,
+        help="dataset the runs train and validate on (planners: only for the trained rows)",
     )
     experiment.add_argument(
         "--table", type=Path, help="table to write (default: the experiment's file in results/)"
@@ -519,8 +558,8 @@ def _add_experiment(commands) -> None:
     experiment.add_argument(
         "--sim-protocol",
         metavar="NAME|FILE",
-        help="protocol every run is evaluated on in simulation (default: isolated; "
-        "clutter for experiment clutter)",
+        help="protocol every run is evaluated on in simulation (default: isolated-paper; "
+        "clutter-paper for experiment clutter)",
     )
     experiment.add_argument(
         "--sim-objects",
@@ -600,14 +639,14 @@ def _bench(args: argparse.Namespace) -> int:
     for planner in filter(None, args.planners.split(",")):
         from graspbench.bench import bench_planner
 
-        result = bench_planner(planner, args.plan_calls, args.objects, args.image_size)
-        print(*result.lines(), sep="\n")
+        planned = bench_planner(planner, args.plan_calls, args.objects, args.image_size)
+        print(*planned.lines(), sep="\n")
     for protocol in filter(None, args.protocols.split(",")):
         from graspbench.bench import bench_protocol
 
         for workers in BENCH_PROTOCOL_WORKERS:
-            result = bench_protocol(protocol, args.protocol_planner, workers, args.protocol_units)
-            print(*result.lines(), sep="\n")
+            timed = bench_protocol(protocol, args.protocol_planner, workers, args.protocol_units)
+            print(*timed.lines(), sep="\n")
     return 0
 
 
@@ -881,9 +920,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--protocols",
-        default="isolated,clutter",
+        default="isolated-paper,clutter-paper",
         help="comma-separated protocols timed end to end, with 1 and 2 workers ('' skips; "
-        "default: %(default)s)",
+        "default: %(default)s, the paper-sized ones, to keep the benchmark short)",
     )
     bench.add_argument(
         "--protocol-planner",
@@ -900,9 +939,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_experiment(commands)
 
-    run = commands.add_parser("run", help="run a protocol with a planner, writing CSV tables")
-    run.add_argument("--planner", required=True, help="planner name or package.module:Class")
-    run.add_argument("--protocol", required=True, help="protocol name or path to a .toml file")
+    from graspbench.planners import planner_names
+    from graspbench.protocols.spec import protocol_names
+
+    run = commands.add_parser(
+        "run",
+        help="run a protocol with a planner, writing CSV tables",
+        description="Run every trial or round of a protocol with a planner; trials.csv is "
+        "written row by row, then summary.csv and per_object.csv. The main job: "
+        "graspbench run --planner mlgsl --protocol clutter",
+    )
+    run.add_argument(
+        "--planner",
+        required=True,
+        help=f"planner: {', '.join(planner_names())} (learned: any checkpoint given with "
+        "--model, its network read from the file), or package.module:Class",
+    )
+    run.add_argument(
+        "--protocol",
+        required=True,
+        help=f"protocol: {', '.join(protocol_names())}, or a path to a .toml file",
+    )
     run.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
     run.add_argument(
         "--trials", type=_positive(1), help="isolated: override the attempts per object"
@@ -929,6 +986,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="learned planners: open this many times the predicted width (default: the "
         "planner's, chosen on validation images: mlgsl 1.15, ggcnn2 2.0)",
     )
+    _add_planner_option_argument(run)
     again = run.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue an interrupted run")
     again.add_argument("--overwrite", action="store_true", help="replace a run in --out")
@@ -1005,27 +1063,21 @@ def _terminate(signum, frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``graspbench`` console script; returns the exit status."""
+    """Entry point of the ``graspbench`` console script; returns the exit status.
+
+    Run as the console script (``argv`` None), it first re-executes itself with libm's CPU
+    dispatch pinned (see :mod:`graspbench.determinism`), so that its tables do not depend
+    on the CPU.
+    """
+    if argv is None:
+        reexec_pinned()
     signal.signal(signal.SIGTERM, _terminate)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return args.handler(args)
-    except (
-        ObjectLoadError,
-        UnknownObjectSetError,
-        PlannerError,
-        ProtocolError,
-        RunError,
-        ReportError,
-        DatasetError,
-        CheckpointError,
-        TrainingError,
-        ExecutorError,
-        CeilingError,
-        ExperimentError,
-    ) as exc:
+    except GraspbenchError as exc:
         if args.debug:
             raise
         print(f"graspbench: error: {exc}", file=sys.stderr)

@@ -141,7 +141,8 @@ def grasp_to_world(grasp: Grasp, camera: Camera, depth_m: float) -> WorldGrasp:
         yaw = math.atan2(delta[1], delta[0])
     else:
         # A zero-width grasp has no tips; its axis is the image axis mapped to the world.
-        far = camera.deproject(*([grasp.u, grasp.v] + grasp.axis), depth_m)
+        u, v = np.array([grasp.u, grasp.v]) + grasp.axis
+        far = camera.deproject(u, v, depth_m)
         yaw = math.atan2(far[1] - centre[1], far[0] - centre[0])
     return WorldGrasp(position=centre, yaw=wrap_angle(yaw), opening=float(np.linalg.norm(delta)))
 

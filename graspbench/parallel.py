@@ -23,6 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from graspbench.determinism import pinned_environment
+from graspbench.errors import GraspbenchError
+
 EXECUTORS = ("local", "ray")
 RAY_INSTALL = "pip install 'graspbench[ray]'"
 """How to get the optional Ray dependency."""
@@ -44,7 +47,7 @@ SHIPPED_FILES = "files"
 """Where other files named by options (a user's checkpoint) are put."""
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(GraspbenchError, RuntimeError):
     """An executor that cannot run (Ray missing, a cluster that cannot be reached)."""
 
 
@@ -339,8 +342,14 @@ def _ray_ordered_map(
         # Wrapped in a list so that Ray hands the reference itself to the actor, which
         # fetches the setup once.
         setup = [ray.put((initializer, initargs, _archive(files), dict(env_vars)))]
+        # The dispatch pins are read when a library loads, so they must be in the worker's
+        # environment from its start (a runtime_env), not set once it runs.
+        pins = pinned_environment()
         actor_class = ray.remote(
-            num_cpus=1, max_restarts=RAY_ACTOR_RESTARTS, max_task_retries=RAY_TASK_RETRIES
+            num_cpus=1,
+            max_restarts=RAY_ACTOR_RESTARTS,
+            max_task_retries=RAY_TASK_RETRIES,
+            **({"runtime_env": {"env_vars": pins}} if pins else {}),
         )(_RayWorker)
         actors = [actor_class.remote() for _ in range(executor.workers)]
         pending = iter(items)

@@ -1,9 +1,10 @@
 """``graspbench show``: what a planner sees and proposes, as one PNG.
 
-Three panels side by side, each magnified: the depth image (near is bright), the
-planner's quality map as a heatmap over the depth (for planners that have one), and the
-depth with the planner's best grasps drawn as rectangles (closing axis in the strong
-colour, best grasp thickest, ranks numbered).
+Three titled panels side by side, each magnified, under a header naming the planner, the
+scene, its seed and its objects: the depth image (near is bright, its range in metres), the
+planner's quality map as a heatmap over the depth (for planners that have one) with its
+colour bar, and the depth with the planner's best grasps drawn as rectangles (closing axis
+in the strong colour, best grasp thickest, ranks numbered).
 """
 
 from __future__ import annotations
@@ -22,6 +23,12 @@ HEATMAP_WEIGHT = 0.6
 GRASP_COLOURS_BGR = ((0, 0, 255), (0, 165, 255), (0, 255, 255), (0, 255, 0), (255, 128, 0))
 """Rectangle colours by rank (best first): red, orange, yellow, green, blue."""
 PANEL_GAP_PX = 4
+HEADER_PX = 24
+"""Height of the title line (px)."""
+CAPTION_PX = 18
+"""Height of a panel title or a colour-bar label line (px)."""
+COLOUR_BAR_PX = 10
+"""Height of the quality map's colour bar (px)."""
 
 
 def depth_panel(depth: np.ndarray) -> np.ndarray:
@@ -63,26 +70,77 @@ def draw_grasps(image: np.ndarray, grasps: list[Grasp], scale: int) -> np.ndarra
     return out
 
 
+def _caption(width: int, text: str, height: int = CAPTION_PX) -> np.ndarray:
+    strip = np.full((height, width, 3), 255, np.uint8)
+    cv2.putText(
+        strip, text, (4, height - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA
+    )
+    return strip
+
+
+def colour_bar(width: int, peak: float) -> np.ndarray:
+    """The heatmap's colour scale, 0 to ``peak`` left to right, with its two ends labelled."""
+    ramp = np.tile(np.linspace(0, 255, width).astype(np.uint8), (COLOUR_BAR_PX, 1))
+    bar = cv2.applyColorMap(ramp, cv2.COLORMAP_JET)
+    labels = np.full((CAPTION_PX, width, 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(labels, "Q 0", (2, CAPTION_PX - 6), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    text = f"{peak:.2f}"
+    (text_width, _), _ = cv2.getTextSize(text, font, 0.4, 1)
+    cv2.putText(
+        labels, text, (width - text_width - 2, CAPTION_PX - 6), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA
+    )
+    return np.concatenate([bar, labels], axis=0)
+
+
 def compose(
-    depth: np.ndarray, quality: np.ndarray | None, grasps: list[Grasp], title: str
+    depth: np.ndarray,
+    quality: np.ndarray | None,
+    grasps: list[Grasp],
+    title: str,
+    subtitle: str = "",
 ) -> np.ndarray:
-    """The three panels side by side with a title line (BGR, uint8)."""
+    """The three panels side by side, titled, with the quality map's colour bar (BGR, uint8).
+
+    Args:
+        depth: Depth image (H, W), metres.
+        quality: The planner's quality map (H, W), or None for planners without one.
+        grasps: The planner's grasps, best first.
+        title: First header line (planner, scene, seed).
+        subtitle: Second header line (the objects in the scene).
+    """
     scale = MAGNIFICATION
     size = (depth.shape[1] * scale, depth.shape[0] * scale)
 
     def big(panel: np.ndarray) -> np.ndarray:
         return cv2.resize(panel, size, interpolation=cv2.INTER_NEAREST)
 
+    near, far = float(depth.min()), float(depth.max())
+    names = [
+        f"depth, near bright ({near:.3f}-{far:.3f} m)",
+        "quality map Q and the best grasp" if quality is not None else "no quality map",
+        f"best {len(grasps)} grasps (1 = best)",
+    ]
     panels = [
         big(depth_panel(depth)),
         draw_grasps(big(quality_panel(depth, quality)), grasps[:1], scale),
         draw_grasps(big(depth_panel(depth)), grasps, scale),
     ]
-    gap = np.full((size[1], PANEL_GAP_PX, 3), 255, np.uint8)
-    row = np.concatenate([panels[0], gap, panels[1], gap, panels[2]], axis=1)
-    header = np.full((24, row.shape[1], 3), 255, np.uint8)
-    cv2.putText(header, title, (6, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    return np.concatenate([header, row], axis=0)
+    columns = []
+    for name, panel in zip(names, panels, strict=True):
+        column = [_caption(size[0], name), panel]
+        below = (
+            colour_bar(size[0], float(quality.max()))
+            if quality is not None and panel is panels[1]
+            else np.full((COLOUR_BAR_PX + CAPTION_PX, size[0], 3), 255, np.uint8)
+        )
+        columns.append(np.concatenate([*column, below], axis=0))
+    gap = np.full((columns[0].shape[0], PANEL_GAP_PX, 3), 255, np.uint8)
+    row = np.concatenate([columns[0], gap, columns[1], gap, columns[2]], axis=1)
+    header = [_caption(row.shape[1], title, HEADER_PX)]
+    if subtitle:
+        header.append(_caption(row.shape[1], subtitle))
+    return np.concatenate([*header, row], axis=0)
 
 
 def show(
@@ -115,9 +173,13 @@ def show(
     observation = Observation(depth=depth, intrinsics=info["intrinsics"])
     rng = np.random.default_rng(seed)
     grasps = planner.plan(observation, rng)
-    maps = planner.maps(depth) if callable(getattr(planner, "maps", None)) else None
+    maps_of = getattr(planner, "maps", None)
+    maps = maps_of(depth) if callable(maps_of) else None
     title = f"{planner_name}  {objects}/{scene}  seed {seed}  best q {grasps[0].quality:.2f}"
-    image = compose(depth, None if maps is None else maps.quality, grasps, title)
+    names = ", ".join(obj["name"] for obj in info["objects"])
+    image = compose(
+        depth, None if maps is None else maps.quality, grasps, title, f"objects: {names}"
+    )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), image):

@@ -1,3 +1,8 @@
+import csv
+import subprocess
+import sys
+from dataclasses import dataclass
+
 import pytest
 
 from graspbench.dataset.generate import DatasetOptions, generate_dataset
@@ -16,6 +21,41 @@ ISOLATED = DatasetOptions(
     shard_size=2,
 )
 """A 4-image single-object dataset small enough to generate in a second."""
+
+TIMING_COLUMNS = ("plan_ms",)
+HANG_TIMEOUT_S = 600
+"""Only a guard against a hung command: a loaded 2-core machine ran the bench smoke test
+past 120 s."""
+TINY_CLUTTER = """
+name = "tiny_clutter"
+kind = "clutter"
+scene = "pile"
+objects = "primitives"
+num_objects = 3
+rounds = 3
+max_consecutive_failures = 2
+image_size = 48
+noise = true
+seed = 5
+"""
+TINY_ISOLATED = """
+name = "tiny_isolated"
+kind = "isolated"
+scene = "isolated"
+objects = "primitives"
+trials_per_object = 1
+max_consecutive_failures = 1
+image_size = 48
+seed = 3
+"""
+
+
+def rows_without_timing(folder):
+    with open(folder / "trials.csv", newline="") as handle:
+        return [
+            {k: v for k, v in row.items() if k not in TIMING_COLUMNS}
+            for row in csv.DictReader(handle)
+        ]
 
 
 @pytest.fixture(scope="session")
@@ -36,3 +76,46 @@ def world():
 @pytest.fixture
 def gripper(world):
     return Gripper(world.p)
+
+
+@dataclass(frozen=True)
+class CliResult:
+    """What a command printed and returned, like ``subprocess.CompletedProcess``."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run ``graspbench ARGS...`` in this process through ``main(argv)``.
+
+    Subprocesses stay for the few tests that need a real process (signals, the console
+    script's re-execution, the C libraries' own output).
+    """
+    from graspbench.cli import main
+
+    def run(*args) -> CliResult:
+        capsys.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse's usage errors, --help and --version
+            code = exc.code if isinstance(exc.code, int) else 1
+        captured = capsys.readouterr()
+        return CliResult(code, captured.out, captured.err)
+
+    return run
+
+
+def run_process(*args, **options) -> subprocess.CompletedProcess:
+    """``graspbench ARGS...`` in a real process, as the console script runs (libm pinned by
+    re-execution; the C libraries' own output on the real streams). ``options`` go to
+    ``subprocess.run`` (``env``, ``cwd``)."""
+    return subprocess.run(
+        [sys.executable, "-m", "graspbench.cli", *(str(a) for a in args)],
+        capture_output=True,
+        text=True,
+        timeout=HANG_TIMEOUT_S,
+        **options,
+    )

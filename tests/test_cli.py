@@ -2,28 +2,16 @@ import subprocess
 import sys
 
 import pytest
-
-HANG_TIMEOUT_S = 600
-"""Only a guard against a hung command: a loaded 2-core machine ran the bench smoke test
-past 120 s."""
+from conftest import run_process
 
 
-def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "graspbench.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=HANG_TIMEOUT_S,
-    )
-
-
-def test_version():
+def test_version(run_cli):
     result = run_cli("--version")
     assert result.returncode == 0 and result.stdout.startswith("graspbench ")
 
 
 def test_bench_prints_measured_figures():
-    result = run_cli(
+    result = run_process(
         "bench",
         *("--attempts", "2", "--image-size", "32", "--label-images", "2", "--workers", "1"),
         *("--planners", "random,mlgsl", "--plan-calls", "3"),
@@ -33,10 +21,10 @@ def test_bench_prints_measured_figures():
     lines = result.stdout.splitlines()
     assert len(lines) == 9 and lines[0].startswith("physics: ")
     assert "ms at 32x32 px" in lines[1] and "/2 aimed grasps" in lines[2]
-    assert "labelling (isolated, 2 images, 1 workers)" in lines[3] and "attempts/s" in lines[3]
+    assert "labelling (isolated, 2 images, 1 worker)" in lines[3] and "attempts/s" in lines[3]
     assert lines[5].startswith("CTPG random: ") and "(3 calls, 32 px)" in lines[5]
     assert lines[6].startswith("CTPG mlgsl: ")
-    assert lines[7].startswith("protocol ci_clutter with random, 1 workers: ")
+    assert lines[7].startswith("protocol ci_clutter with random, 1 worker: ")
     assert "rounds/min" in lines[7] and "(1 units, " in lines[7]
     assert lines[8].startswith("protocol ci_clutter with random, 2 workers: ")
     assert result.stderr == ""  # PyBullet's banners are kept out of the output
@@ -50,7 +38,7 @@ def test_bench_prints_measured_figures():
         (("launch",), "invalid choice: 'launch'"),
     ],
 )
-def test_bad_arguments_are_one_line_errors(args, message):
+def test_bad_arguments_are_one_line_errors(args, message, run_cli):
     result = run_cli(*args)
     assert result.returncode == 2
     assert result.stdout == ""

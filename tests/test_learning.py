@@ -372,3 +372,17 @@ def test_shipped_checkpoints_load_and_say_how_they_were_trained(name, arch, loss
     depth[20:40, 28:36] = 0.45
     grasps = planner.plan(Observation(depth, {}), np.random.default_rng(0))
     assert len(grasps) == 5
+
+
+def test_a_checkpoint_of_another_architecture_is_refused_by_name(tmp_path):
+    from graspbench.cli import main
+
+    path = tmp_path / "fcn.pt"
+    save_checkpoint(path, build_model("fcn"), _meta())
+    with pytest.raises(PlannerError, match="holds a fcn network, not the ggcnn2 network"):
+        load_planner("ggcnn2", {"model": str(path)})
+    assert load_planner("learned", {"model": str(path)}).meta["arch"] == "fcn"
+    assert load_planner("mlgsl", {"model": str(path)}).meta["arch"] == "fcn"
+    argv = ["run", "--planner", "ggcnn2", "--model", str(path), "--protocol", "ci"]
+    assert main([*argv, "--out", str(tmp_path / "run")]) == 2
+    assert not (tmp_path / "run").exists()

@@ -238,19 +238,13 @@ def test_missing_mesh_in_a_spec_names_the_file(tmp_path):
         world.close()
 
 
-def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "graspbench.cli", *args], capture_output=True, text=True, timeout=300
-    )
-
-
-def test_cli_lists_a_set():
+def test_cli_lists_a_set(run_cli):
     result = run_cli("objects", "list", "adversarial")
     assert result.returncode == 0
     assert result.stdout.split() == [s.name for s in object_set("adversarial")]
 
 
-def test_cli_bad_folder_is_one_line_and_exit_2(tmp_path):
+def test_cli_bad_folder_is_one_line_and_exit_2(tmp_path, run_cli):
     (tmp_path / "empty.stl").write_bytes(b"")
     result = run_cli("objects", "check", str(tmp_path))
     assert result.returncode == 2 and result.stdout == ""
@@ -258,7 +252,7 @@ def test_cli_bad_folder_is_one_line_and_exit_2(tmp_path):
     assert len(lines) == 1 and "empty.stl: empty file" in lines[0]
 
 
-def test_cli_check_prints_the_table(tmp_path):
+def test_cli_check_prints_the_table(tmp_path, run_cli):
     (tmp_path / "block.obj").write_text(BOX_OBJ)
     result = run_cli("objects", "check", str(tmp_path), "--seed", "1")
     assert result.returncode == 0, result.stderr

@@ -4,39 +4,16 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
 
 from graspbench.planners import Observation, PlannerError, load_planner, planner_names
 from graspbench.protocols.ceiling import CeilingError, measure_ceiling
 from graspbench.protocols.compare import ReportError, compare_runs, markdown_report
-from graspbench.protocols.metrics import significantly_lower, wilson_interval
+from graspbench.protocols.metrics import wilson_interval
 from graspbench.protocols.runner import RunError, run_protocol, units_of
 from graspbench.protocols.spec import ProtocolError, load_protocol, protocol_names
 from graspbench.protocols.tables import failure_causes, read_trials
 from graspbench.sim.gripper import MAX_OPENING_M
-
-TIMING_COLUMNS = ("plan_ms",)
-TINY_CLUTTER = """
-name = "tiny_clutter"
-kind = "clutter"
-scene = "pile"
-objects = "primitives"
-num_objects = 3
-rounds = 3
-max_consecutive_failures = 2
-image_size = 48
-noise = true
-seed = 5
-"""
-TINY_ISOLATED = """
-name = "tiny_isolated"
-kind = "isolated"
-scene = "isolated"
-objects = "primitives"
-trials_per_object = 1
-max_consecutive_failures = 1
-image_size = 48
-seed = 3
-"""
 
 
 @pytest.fixture
@@ -46,26 +23,25 @@ def tiny(tmp_path):
     return tmp_path
 
 
-def rows_without_timing(folder):
-    with open(folder / "trials.csv", newline="") as handle:
-        return [
-            {k: v for k, v in row.items() if k not in TIMING_COLUMNS}
-            for row in csv.DictReader(handle)
-        ]
-
-
-def test_shipped_protocols_load():
-    assert {"isolated", "clutter", "pile", "packed"} <= set(protocol_names())
+def test_shipped_protocols_load_with_their_sizes():
+    names = {"isolated", "isolated-paper", "clutter", "clutter-paper", "pile", "packed"}
+    assert names <= set(protocol_names())
     isolated = load_protocol("isolated")
     assert (isolated.kind, isolated.trials_per_object, isolated.objects) == (
         "isolated",
-        6,
+        30,
         "household",
     )
-    assert len(units_of(isolated)) == 108  # the paper's 18 objects x 6
+    # 540 attempts: a 95 % interval at 70 % success is at most about +-4 points.
+    assert len(units_of(isolated)) == 540
+    assert 1.96 * (0.7 * 0.3 / 540) ** 0.5 < 0.04
+    assert len(units_of(load_protocol("isolated-paper"))) == 108  # the paper's 18 x 6
     clutter = load_protocol("clutter")
-    assert (clutter.num_objects, clutter.rounds, clutter.max_consecutive_failures) == (10, 10, 5)
-    assert load_protocol("pile").max_consecutive_failures == 2
+    assert (clutter.num_objects, clutter.rounds, clutter.max_consecutive_failures) == (10, 100, 5)
+    assert load_protocol("clutter-paper").rounds == 10
+    for name in ("pile", "packed"):
+        vgn = load_protocol(name)
+        assert (vgn.num_objects, vgn.rounds, vgn.max_consecutive_failures) == (5, 100, 2)
 
 
 @pytest.mark.parametrize(
@@ -117,13 +93,10 @@ def test_random_planner_aims_above_the_table_within_the_opening():
         assert 0 <= grasp.width <= MAX_OPENING_M * 100 / 0.45 + 1e-9
 
 
-def test_wilson_interval_and_regression_test():
+def test_wilson_interval():
     low, high = wilson_interval(81, 100)
     assert (round(low, 3), round(high, 3)) == (0.722, 0.875)
     assert wilson_interval(0, 0) == (0.0, 1.0)
-    assert significantly_lower(80, 100, 60, 100)[0]
-    assert not significantly_lower(80, 100, 75, 100)[0]
-    assert not significantly_lower(50, 100, 90, 100)[0]  # better is never a regression
 
 
 def test_same_seed_same_tables_for_any_worker_count_and_compare_passes(tiny):
@@ -135,13 +108,13 @@ def test_same_seed_same_tables_for_any_worker_count_and_compare_passes(tiny):
     ends = [row["end"] for row in a]
     assert ends.count("") == len(a) - 3 and set(ends) - {""} <= {"cleared", "failure_limit"}
     regressed, lines = compare_runs(tiny / "a", tiny / "b")
-    assert not regressed and len(lines) == 2  # success and removal rates
+    assert not regressed and len(lines) == 3 and lines[-1].endswith("-> ok")
     summary = (tiny / "a" / "summary.csv").read_text().splitlines()
     assert summary[0].startswith("protocol,objects,planner,attempts,successes,success_rate")
     report = markdown_report([tiny / "a"])
     assert "| random | tiny_clutter | primitives |" in report
     f = failure_causes(read_trials(tiny / "a"))
-    assert report.rstrip().endswith(f"| {f['failures']}: {f['collision']}, {f['repeated']} |")
+    assert report.rstrip().endswith(f"| {f['failures']} | {f['collision']} | {f['repeated']} | - |")
     assert f["failures"] == len(a) - sum(int(row["success"]) for row in a)
 
 
@@ -180,7 +153,8 @@ def test_compare_flags_an_injected_regression(tiny):
             for i, row in enumerate(rows):
                 writer.writerow({**row, "success": int(i % 2 == 0)})
     regressed, lines = compare_runs(tiny / "base", tiny / "worse")
-    assert regressed and "REGRESSION" in lines[0]
+    assert regressed and f"verdict: {tiny / 'base'} is better" in lines[-1]
+    assert lines[-1].endswith("-> REGRESSION")
 
 
 def test_interrupted_run_resumes_to_the_same_table(tiny):
@@ -210,15 +184,9 @@ def test_resume_refuses_another_protocol(tiny):
         run_protocol(protocol.with_overrides(seed=9), "random", tiny / "run", resume=True)
 
 
-def cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "graspbench.cli", *args], capture_output=True, text=True, timeout=600
-    )
-
-
-def test_cli_run_smoke(tiny):
+def test_cli_run_smoke(tiny, run_cli):
     out = tiny / "smoke"
-    result = cli(
+    result = run_cli(
         "run",
         "--planner",
         "random",
@@ -239,7 +207,7 @@ def test_cli_run_smoke(tiny):
         "per_object.csv",
         "config.json",
     }
-    again = cli(
+    again = run_cli(
         "run",
         "--planner",
         "random",
@@ -249,7 +217,7 @@ def test_cli_run_smoke(tiny):
         str(out),
     )
     assert again.returncode == 2 and "--resume" in again.stderr
-    assert cli("compare", str(out), str(out)).returncode == 0
+    assert run_cli("compare", str(out), str(out)).returncode == 0
 
 
 @pytest.mark.parametrize(
@@ -268,22 +236,24 @@ def test_cli_run_smoke(tiny):
         (("compare", "/nonexistent/a", "/nonexistent/b"), "no trials.csv here"),
     ],
 )
-def test_cli_run_errors_are_one_line(args, message):
-    result = cli(*args)
+def test_cli_run_errors_are_one_line(args, message, run_cli):
+    result = run_cli(*args)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
 
 
 class NaNPlanner:
-    """A planner whose network produced NaNs."""
+    """A planner whose network produces NaNs on real scenes (noisy depth), not on the check's."""
 
     name = "nan"
 
     def plan(self, observation, rng):
         from graspbench.grasp import Grasp
 
-        return [Grasp(float("nan"), 3.0, 0.0, 10.0)]
+        if len(np.unique(observation.depth)) > 2:
+            return [Grasp(float("nan"), 3.0, 0.0, 10.0)]
+        return [Grasp(3.0, 3.0, 0.0, 10.0)]
 
 
 def test_a_failing_planner_is_reported_with_the_trial_and_seed(tiny):
@@ -310,7 +280,7 @@ class BrokenPlanner:
 
 def test_planner_bugs_are_clear_errors_and_leave_no_run_behind(tiny):
     protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
-    with pytest.raises(RunError, match="outside the image"):
+    with pytest.raises(PlannerError, match="grasp outside the 48 x 48 px image"):
         run_protocol(protocol, f"{__name__}:OffImagePlanner", tiny / "off", progress=False)
     with pytest.raises(PlannerError, match="could not be built: RuntimeError: cuda missing"):
         run_protocol(protocol, f"{__name__}:BrokenPlanner", tiny / "broken", progress=False)
@@ -325,7 +295,7 @@ def test_compare_refuses_runs_of_different_protocols_and_exact_spots_changes(tin
     isolated = load_protocol(str(tiny / "tiny_isolated.toml"))
     run_protocol(isolated, "random", tiny / "one", progress=False)
     run_protocol(isolated.with_overrides(seed=4), "random", tiny / "other_seed", progress=False)
-    with pytest.raises(ReportError, match="different protocols"):
+    with pytest.raises(ReportError, match=r"\(seed 3\).*\(seed 4\).*one protocol and seed"):
         compare_runs(tiny / "one", tiny / "other_seed")
     run_protocol(isolated, "random", tiny / "again", progress=False)
     assert compare_runs(tiny / "one", tiny / "again", exact=True)[0] is False

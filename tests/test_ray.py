@@ -13,15 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
-from conftest import ISOLATED
-from test_protocols import TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
+from conftest import ISOLATED, TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
 
 from graspbench.dataset.generate import generate_dataset
 from graspbench.dataset.storage import load_dataset
-from graspbench.learning.checkpoint import save_checkpoint
-from graspbench.learning.losses import Q_ACTIVATION
-from graspbench.learning.models import build_model
 from graspbench.parallel import Executor, ExecutorError, ordered_map
 from graspbench.protocols.runner import RunError, run_protocol
 from graspbench.protocols.spec import load_protocol
@@ -49,9 +44,11 @@ def test_clutter_run_on_ray_equals_the_local_run(tmp_path):
     (tmp_path / "tiny_clutter.toml").write_text(TINY_CLUTTER)
     local, remote = _both(load_protocol(tmp_path / "tiny_clutter.toml"), "random", tmp_path)
     assert rows_without_timing(local) == rows_without_timing(remote)
-    assert (local / "summary.csv").read_text().split(",")[:6] == (
-        remote / "summary.csv"
-    ).read_text().split(",")[:6]
+    # The summary's data row up to its timing columns (CTPG): counts, rates and intervals.
+    summary_local = (local / "summary.csv").read_text().splitlines()
+    summary_remote = (remote / "summary.csv").read_text().splitlines()
+    assert summary_local[0] == summary_remote[0]
+    assert summary_local[1].split(",")[:12] == summary_remote[1].split(",")[:12]
 
 
 def test_shipped_objects_and_checkpoint_reach_the_ray_workers(tmp_path):
@@ -62,27 +59,44 @@ def test_shipped_objects_and_checkpoint_reach_the_ray_workers(tmp_path):
     assert len(rows) == 18 and rows == rows_without_timing(local)
 
 
-def test_a_failing_ray_task_names_its_trial_and_seed(tmp_path):
-    model = build_model("fcn")
-    with torch.no_grad():
-        for parameter in model.parameters():
-            parameter.fill_(float("nan"))
-    path = tmp_path / "nan.pt"
-    meta = {"arch": "fcn", "sam": "none", "loss": "mlgsl", "q_activation": Q_ACTIVATION["mlgsl"]}
-    save_checkpoint(path, model, meta)
+NAN_PLANNER = """
+from graspbench.grasp import Grasp
+import numpy as np
+
+
+class NaNPlanner:
+    # Keeps the contract on check_planner's synthetic scene, fails on real (noisy) depth.
+    def plan(self, observation, rng):
+        if len(np.unique(observation.depth)) > 2:
+            return [Grasp(float("nan"), 3.0, 0.0, 10.0)]
+        return [Grasp(3.0, 3.0, 0.0, 10.0)]
+"""
+
+
+def test_a_failing_ray_task_names_its_trial_and_seed(tmp_path, monkeypatch):
+    (tmp_path / "nan_planner.py").write_text(NAN_PLANNER)
+    monkeypatch.syspath_prepend(str(tmp_path))
     (tmp_path / "tiny_isolated.toml").write_text(TINY_ISOLATED)
     protocol = load_protocol(tmp_path / "tiny_isolated.toml")
-    with pytest.raises(
-        RunError, match=r"trial/round 0 \(seed \d+\) failed: ValueError: .*non-finite"
-    ):
-        run_protocol(
-            protocol,
-            "learned",
-            tmp_path / "run",
-            progress=False,
-            planner_options={"model": str(path)},
-            executor=RAY,
-        )
+    # The workers find the planner's module through the job's environment: a Ray instance
+    # of its own for this test, the module's instance again afterwards.
+    ray.shutdown()
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        logging_level="ERROR",
+        runtime_env={"env_vars": {"PYTHONPATH": str(tmp_path)}},
+    )
+    try:
+        with pytest.raises(
+            RunError, match=r"trial/round 0 \(seed \d+\) failed: ValueError: .*non-finite"
+        ):
+            run_protocol(
+                protocol, "nan_planner:NaNPlanner", tmp_path / "run", progress=False, executor=RAY
+            )
+    finally:
+        ray.shutdown()
+        ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
 
 
 def test_dataset_on_ray_equals_the_local_dataset(tmp_path):

@@ -404,7 +404,8 @@ def _save_shard(out: Path, shard: int, records: list[dict], options: DatasetOpti
     path = out / shard_name(shard)
     partial = path.with_name(path.name + ".tmp")
     with open(partial, "wb") as handle:
-        np.savez_compressed(handle, **arrays)
+        # NumPy's stub types **arrays against its allow_pickle keyword.
+        np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
     partial.replace(path)
     return {
         "file": path.name,

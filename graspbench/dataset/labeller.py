@@ -57,10 +57,8 @@ from graspbench.sim.gripper import (
 from graspbench.sim.world import TIME_STEP_S, World
 
 LABELLER_VERSION = 2
-"""What counts as a label; bumped when that changes, recorded in each dataset's manifest.
-1: the descent had to touch nothing (not even the target or the table) and the object
-had to rise 2 cm of a 3 cm lift. 2: the descent may touch the target and the table, as in
-a trial, and the object may lag the lift as much as a trial allows."""
+"""What counts as a label; bumped when that changes, recorded in each dataset's manifest
+(the versions are described in docs/datasets.md)."""
 FOREGROUND_HEIGHT_M = 0.005
 """A pixel whose surface is this far above the table is on an object (m)."""
 PAD_CLEARANCE_M = 0.006

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspbench.errors import GraspbenchError
+
 FORMAT_VERSION = 1
 """Version of the shard and manifest layout."""
 MANIFEST = "manifest.json"
@@ -45,7 +47,7 @@ STAT_FIELDS = (
 SHARD_ARRAYS = ("index", "seed", "depth", "mask", "labels", "num_labels", "scene", *STAT_FIELDS)
 
 
-class DatasetError(ValueError):
+class DatasetError(GraspbenchError, ValueError):
     """A dataset that cannot be written or read (bad options, folder, manifest or shard)."""
 
 
@@ -80,6 +82,8 @@ def read_manifest(root: Path) -> dict:
     """
     path = Path(root) / MANIFEST
     if not path.is_file():
+        if not Path(root).is_dir():
+            raise DatasetError(f"{root}: no such dataset folder")
         raise DatasetError(f"{root} is not a dataset folder: {MANIFEST} is missing")
     try:
         manifest = json.loads(path.read_text())
@@ -214,9 +218,10 @@ def info_lines(data: GraspData) -> list[str]:
         + ", ".join(f"{name} {count}" for name, count in objects.most_common(5))
     )
     seconds = float(manifest.get("seconds", 0.0))
+    workers = manifest.get("workers", "?")
     if seconds > 0:
         lines.append(
-            f"generation: {seconds:.0f} s with {manifest.get('workers', '?')} workers: "
+            f"generation: {seconds:.0f} s with {workers} worker{'' if workers == 1 else 's'}: "
             f"{n / seconds:.2f} images/s, {attempts / seconds:.0f} candidates/s, "
             f"{screened / seconds:.0f} executed attempts/s, {labels.sum() / seconds:.0f} labels/s"
         )

@@ -6,7 +6,7 @@ actions are the paper's image-space grasps (u, v, phi, w) in pixels and radians.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import gymnasium as gym
@@ -25,12 +25,10 @@ from graspbench.sim.camera import (
 from graspbench.sim.execution import ExecutionConfig, GraspAttempt, execute_grasp
 from graspbench.sim.gripper import Gripper
 from graspbench.sim.objectsets import object_set
-from graspbench.sim.scenes import SCENE_KINDS, build_scene, scene_contents
+from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS, build_scene, scene_contents
 from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
 
 OBSERVATION_KEYS = ("depth", "rgb", "segmentation")
-MAX_SCENE_OBJECTS = 64
-"""Upper bound of the object indices in the segmentation observation."""
 DEFAULT_MAX_CONSECUTIVE_FAILURES = 5
 """The paper's clutter-removal rule: a round ends after 5 failed grasps in a row."""
 AFTER_GRASP_SETTLE_STEPS = 480
@@ -109,7 +107,9 @@ class PlanarGraspEnv(gym.Env):
         self.specs = object_set(objects)
         self.scene = scene
         self.num_objects = 1 if scene == "isolated" else num_objects
-        height, width = (image_size, image_size) if np.isscalar(image_size) else image_size
+        height, width = cast(
+            tuple[int, int], (image_size, image_size) if np.isscalar(image_size) else image_size
+        )
         self.camera = Camera(CameraIntrinsics.for_view(int(width), int(height)))
         self.noise = DepthNoise() if noise is True else (noise or None)
         self.max_consecutive_failures = max_consecutive_failures
@@ -119,13 +119,13 @@ class PlanarGraspEnv(gym.Env):
         self.settle_steps = settle_steps
 
         h, w = self.camera.intrinsics.height, self.camera.intrinsics.width
-        all_spaces = {
+        all_spaces: dict[str, spaces.Space] = {
             "depth": spaces.Box(0.0, FAR_M, shape=(h, w), dtype=np.float32),
             "rgb": spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8),
             "segmentation": spaces.Box(0, MAX_SCENE_OBJECTS, shape=(h, w), dtype=np.int32),
         }
         self.observation_space = spaces.Dict({k: all_spaces[k] for k in self.observation_keys})
-        self.action_space = spaces.Box(
+        self.action_space: spaces.Box = spaces.Box(
             low=np.array([0.0, 0.0, -np.pi / 2, 0.0], dtype=np.float32),
             high=np.array([w - 1, h - 1, np.pi / 2, MAX_WIDTH_PX], dtype=np.float32),
             dtype=np.float32,
@@ -228,6 +228,8 @@ class PlanarGraspEnv(gym.Env):
             The attempt record, the objects removed (grasped, fallen, out of the workspace),
             and whether a physics blow-up was detected.
         """
+        if self._image is None or self._depth is None or self._gripper is None:
+            raise RuntimeError("call reset() before execute()")
         world = self.world
         row, col = self.camera.pixel_index(grasp.u, grasp.v)
         body = int(self._image.segmentation[row, col])

@@ -19,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from graspbench.dataset.storage import read_manifest
+from graspbench.errors import GraspbenchError
 from graspbench.learning.config import (
     ARCHITECTURES,
     DEFAULT_INIT,
@@ -81,7 +82,7 @@ on every validation image with all its labels; ``accuracy``/``recall``/``precisi
 collision; ``train_seconds`` (the only timing) is the whole training."""
 
 
-class ExperimentError(ValueError):
+class ExperimentError(GraspbenchError, ValueError):
     """An experiment that cannot run (a run folder made with other settings, bad options)."""
 
 
@@ -148,7 +149,7 @@ class ExperimentSettings:
     workers: int = 1
     physical_images: int = 50
     scale_images: int = 100
-    protocol: str = "isolated"
+    protocol: str = "isolated-paper"
     objects: str | None = None
     overwrite: bool = False
     widths: tuple[float, ...] = WIDTH_SCALES

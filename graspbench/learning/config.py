@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from graspbench.errors import GraspbenchError
+
 ARCHITECTURES = ("fcn", "ggcnn2")
 SAM_PLACEMENTS = ("none", "down", "up", "all")
 """Where the FCN has spatial attention blocks (the paper's ablation)."""
@@ -16,11 +18,11 @@ DEFAULT_INIT = INITS[0]
 """PyTorch's default initialisation, which every shipped checkpoint and cached run used."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(GraspbenchError, ValueError):
     """A checkpoint that cannot be read or does not fit (the message names the file)."""
 
 
-class TrainingError(ValueError):
+class TrainingError(GraspbenchError, ValueError):
     """Training that cannot start or that diverged (non-finite loss)."""
 
 

@@ -15,6 +15,8 @@ paper's losses are the default, both weights 1.
 
 from __future__ import annotations
 
+import functools
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -203,7 +205,9 @@ def imgmse_loss(
     height, width = maps["q"].shape[-2:]
     target = dense_targets(labels, mask, height, width)
     factor = {"q": 1.0, "cos": weights.angle, "sin": weights.angle, "width": weights.width}
-    return sum(factor[name] * F.mse_loss(maps[name], target[name]) for name in factor)
+    terms = [factor[name] * F.mse_loss(maps[name], target[name]) for name in factor]
+    # In order (rounding depends on it), without sum()'s int start that the types reject.
+    return functools.reduce(operator.add, terms)
 
 
 LOSS_FUNCTIONS: dict[str, Callable[..., torch.Tensor]] = {

@@ -12,6 +12,8 @@ H and W must be multiples of 4 (two 2x poolings, two 2x upsamplings).
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 from torch import nn
 
@@ -192,10 +194,12 @@ def build_model(arch: str, sam: str = "none", init: str = DEFAULT_INIT) -> nn.Mo
     if init == "kaiming":
         # PyTorch's default scales weights for a linear layer; after the dilated ReLU layers
         # it leaves 4-15 % of the spatial contrast that He's scale keeps (6 seeds measured).
-        for layer in model.features:
+        features = cast(nn.Sequential, model.features)
+        for layer in features:
             if isinstance(layer, nn.Conv2d | nn.ConvTranspose2d):
                 nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
-                nn.init.zeros_(layer.bias)
+                if layer.bias is not None:
+                    nn.init.zeros_(layer.bias)
     return model
 
 

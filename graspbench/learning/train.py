@@ -12,6 +12,7 @@ import csv
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -93,7 +94,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     loader = DataLoader(train_set, batch_size=args.batch_size, shuffle=True, generator=shuffle)
     q_activation = Q_ACTIVATION[args.loss]
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()}
-    meta = {
+    meta: dict[str, Any] = {
         "arch": args.arch,
         "sam": args.sam,
         "init": args.init,

@@ -9,6 +9,8 @@ installed packages can add names through the ``graspbench.planners`` entry-point
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -16,12 +18,13 @@ from typing import Protocol
 
 import numpy as np
 
+from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 
 ENTRY_POINT_GROUP = "graspbench.planners"
 
 
-class PlannerError(ValueError):
+class PlannerError(GraspbenchError, ValueError):
     """An unknown or unloadable planner; the message lists the valid names."""
 
 
@@ -79,7 +82,8 @@ def planner_names() -> list[str]:
 def planner_factory(name: str) -> Callable[[], Planner]:
     """The callable that builds a planner, resolved by name without building it.
 
-    Accepts a registry name, an entry-point name or ``package.module:ClassName``.
+    Accepts a registry name, an entry-point name or ``package.module:ClassName`` (importable,
+    or found from the current folder).
 
     Raises:
         PlannerError: If the name is unknown or cannot be imported.
@@ -92,6 +96,10 @@ def planner_factory(name: str) -> Callable[[], Planner]:
             return _import(entry.load, name)
     if ":" in name:
         module_name, _, class_name = name.partition(":")
+        # As ``python -m`` would: a module in the current folder is found too (behind the
+        # installed packages, so it never shadows one).
+        if os.getcwd() not in sys.path:
+            sys.path.append(os.getcwd())
         return _import(lambda: getattr(importlib.import_module(module_name), class_name), name)
     raise PlannerError(
         f"unknown planner '{name}': valid planners are {', '.join(planner_names())}, "

@@ -20,9 +20,10 @@ from graspbench.planners.selection import (
     TOP_GRASPS,
     select_grasps,
 )
+from graspbench.resources import data_root
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-"""The shipped checkpoints (the repository's ``models/``)."""
+MODELS_DIR = data_root() / "models"
+"""The shipped checkpoints (``models/`` of the data root, see ``graspbench.resources``)."""
 MODELS_ENV = "GRASPBENCH_MODELS"
 """Environment variable naming another folder of default checkpoints (remote workers)."""
 
@@ -51,6 +52,8 @@ class LearnedPlanner:
     """
 
     name = "learned"
+    architecture: str | None = None
+    """The network this planner's name stands for (None: whatever the checkpoint holds)."""
     default_checkpoint: str | None = None
     default_width_scale: float = DEFAULT_WIDTH_SCALE
 
@@ -80,6 +83,11 @@ class LearnedPlanner:
             torch.set_num_threads(threads)
         self.path = Path(model)
         self.model, self.meta = load_checkpoint(self.path)
+        if self.architecture is not None and self.meta["arch"] != self.architecture:
+            raise ValueError(
+                f"{self.path} holds a {self.meta['arch']} network, not the {self.architecture} "
+                f"network of planner '{self.name}' (use --planner learned to run any checkpoint)"
+            )
         self.selection = selection
         self.top = top
         self.width_scale = float(width_scale)
@@ -100,6 +108,7 @@ class MLGSLPlanner(LearnedPlanner):
     """The paper's FCN trained with MLGSL on 2 labels per image (``models/mlgsl.pt``)."""
 
     name = "mlgsl"
+    architecture = "fcn"
     default_checkpoint = DEFAULT_CHECKPOINTS["mlgsl"]
     default_width_scale = 1.15
     """Chosen on the validation images (see the model card): the smallest scale whose
@@ -110,6 +119,7 @@ class GGCNN2Planner(LearnedPlanner):
     """GG-CNN2 trained with its image-wise MSE on 16 labels per image (``models/ggcnn2.pt``)."""
 
     name = "ggcnn2"
+    architecture = "ggcnn2"
     default_checkpoint = DEFAULT_CHECKPOINTS["ggcnn2"]
     default_width_scale = 2.0
     """Chosen on the validation images as for ``mlgsl`` (see the model card)."""

@@ -96,7 +96,7 @@ def peak_pixels(quality: np.ndarray, k: int, min_distance: int = PEAK_MIN_DISTAN
     candidates = np.flatnonzero(quality.ravel() >= local.ravel())
     # Stable sort: equal qualities keep row-major order, so the choice is deterministic.
     order = candidates[np.argsort(-quality.ravel()[candidates], kind="stable")]
-    chosen: list[int] = []
+    chosen: list[tuple[int, int]] = []
     width = quality.shape[1]
     for flat in order:
         r, c = divmod(int(flat), width)

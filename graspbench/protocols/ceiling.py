@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from graspbench.errors import GraspbenchError
 from graspbench.parallel import Executor, ordered_map, shipment
 from graspbench.protocols.metrics import wilson_interval
 from graspbench.protocols.runner import Unit, protocol_env, units_of
@@ -35,7 +36,7 @@ TRIAL_COLUMNS = ("trial", "seed", "object", "candidates", "screened", "successes
 OBJECT_COLUMNS = ("object", "trials", "solvable", "solvable_rate", "ci_low", "ci_high")
 
 
-class CeilingError(ValueError):
+class CeilingError(GraspbenchError, ValueError):
     """A protocol whose ceiling cannot be measured (not isolated, bad options)."""
 
 
@@ -103,7 +104,7 @@ def _measure(unit: Unit) -> TrialCeiling:
     return TrialCeiling(
         trial=unit.index,
         seed=unit.seed,
-        object=unit.object,
+        object=unit.object or "",
         candidates=stats.attempts,
         screened=stats.screened,
         successes=len(labels),

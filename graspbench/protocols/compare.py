@@ -1,23 +1,127 @@
-"""``graspbench report`` and ``graspbench compare``.
+"""``graspbench report`` and ``graspbench compare``: runs side by side, paired unit by unit.
 
-Run tables side by side, and the regression rule of the CI run.
+Two runs of one protocol and seed saw the very same scenes (every unit is rebuilt from its
+seed), so they are compared paired, unit by unit:
+
+- isolated: each trial is a pair of outcomes; McNemar's exact test on the trials only one
+  run won, and the difference in success rate (B - A) with Bonett and Price's interval;
+- clutter-type: each round is a pair of removal counts; the mean per-round difference in
+  objects removed (B - A) with its Student-t interval, and Wilcoxon's signed-rank test.
+
+The verdict is one line: A better, B better, or no significant difference at 5 %.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import math
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
-from graspbench.protocols.metrics import significantly_lower
-from graspbench.protocols.tables import CONFIG, TRIALS, failure_causes, read_trials, summarise
+from graspbench.determinism import describe_difference
+from graspbench.errors import GraspbenchError
+from graspbench.protocols.metrics import (
+    mcnemar_exact,
+    mean_interval,
+    paired_difference_interval,
+    signed_rank_p,
+)
+from graspbench.protocols.tables import (
+    CONFIG,
+    TRIALS,
+    failure_causes,
+    plural,
+    read_trials,
+    summarise,
+)
 
 TIMING_SUFFIXES = ("_ms", "_s")
 """Columns ending so hold timings, the only values two runs of one seed may differ in."""
+ALPHA = 0.05
+"""Significance level of the paired tests."""
+PLATFORM = "platform"
+"""The key of a run's platform fingerprint in ``config.json``."""
 
 
-class ReportError(ValueError):
-    """A folder that holds no run."""
+class ReportError(GraspbenchError, ValueError):
+    """A folder that holds no run, or two runs that cannot be paired."""
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Run B against run A over the units both finished.
+
+    Attributes:
+        kind: ``isolated`` or ``clutter``.
+        units: Units paired.
+        a_score: A's successes (isolated) or objects removed (clutter) over those units.
+        b_score: The same for B.
+        total: Trials (isolated) or objects placed (clutter) over those units.
+        only_a: Isolated: trials only A won; clutter: rounds where A removed more.
+        only_b: Isolated: trials only B won; clutter: rounds where B removed more.
+        difference: B - A: success-rate difference (isolated) or mean objects removed per
+            round (clutter).
+        low: Lower end of the difference's 95 % interval.
+        high: Upper end.
+        p_value: McNemar's exact (isolated) or the signed-rank test's (clutter), two-sided.
+    """
+
+    kind: str
+    units: int
+    a_score: int
+    b_score: int
+    total: int
+    only_a: int
+    only_b: int
+    difference: float
+    low: float
+    high: float
+    p_value: float
+
+    @property
+    def verdict(self) -> str:
+        """``A``, ``B`` or ``none``: which run is significantly better at ALPHA."""
+        if self.p_value >= ALPHA or self.difference == 0:
+            return "none"
+        return "B" if self.difference > 0 else "A"
+
+    def describe(self, a: str = "A", b: str = "B") -> list[str]:
+        """The comparison in a few lines, the last one the verdict."""
+        if self.kind == "isolated":
+            head = (
+                f"paired over {plural(self.units, 'trial')}: {a} {self.a_score}/{self.total}, "
+                f"{b} {self.b_score}/{self.total}; only {a} won {self.only_a}, only {b} won "
+                f"{self.only_b}"
+            )
+            effect = (
+                f"success rate {b} - {a}: {100 * self.difference:+.1f} points "
+                f"[{100 * self.low:+.1f}, {100 * self.high:+.1f}] (95 %), "
+                f"McNemar exact p = {self.p_value:.3g}"
+            )
+        else:
+            head = (
+                f"paired over {plural(self.units, 'round')}: {a} removed "
+                f"{self.a_score}/{self.total}, {b} {self.b_score}/{self.total}; "
+                f"{a} removed more in {plural(self.only_a, 'round')}, {b} in {self.only_b}"
+            )
+            interval = (
+                f"[{self.low:+.2f}, {self.high:+.2f}] (95 %)"
+                if not math.isnan(self.low)
+                else "(no interval from one round)"
+            )
+            effect = (
+                f"objects removed per round {b} - {a}: {self.difference:+.2f} {interval}, "
+                f"signed-rank p = {self.p_value:.3g}"
+            )
+        winner = {"A": a, "B": b}.get(self.verdict)
+        verdict = (
+            f"verdict: {winner} is better (p < {ALPHA:g})"
+            if winner
+            else f"verdict: no significant difference at {100 * ALPHA:g} %"
+        )
+        return [head, effect, verdict]
 
 
 def load_summary(folder: Path) -> dict:
@@ -27,29 +131,122 @@ def load_summary(folder: Path) -> dict:
     return summarise(read_trials(folder))
 
 
+def _config_of(folder: Path) -> dict:
+    config = folder / CONFIG
+    return json.loads(config.read_text()) if config.is_file() else {}
+
+
+def _unit_rows(rows: list[dict]) -> dict[int, list[dict]]:
+    """Rows grouped by unit, finished units only (a unit's last row carries ``end``)."""
+    units: dict[int, list[dict]] = {}
+    for row in rows:
+        units.setdefault(int(row["round"]), []).append(row)
+    return {index: mine for index, mine in units.items() if mine[-1]["end"]}
+
+
+def paired_comparison(a: Path, b: Path) -> PairedComparison:
+    """Compare run ``b`` with run ``a`` unit by unit.
+
+    Raises:
+        ReportError: If a folder holds no run, the runs used different protocols or seeds,
+            or they share no finished unit.
+    """
+    load_summary(a), load_summary(b)
+    protocol_a, protocol_b = _config_of(a).get("protocol"), _config_of(b).get("protocol")
+    if protocol_a != protocol_b:
+
+        def name(p: dict | None) -> str:
+            return f"'{p['name']}' (seed {p['seed']})" if p else "an unknown protocol"
+
+        raise ReportError(
+            f"{a} ran {name(protocol_a)} and {b} ran {name(protocol_b)} (see their "
+            f"config.json): only runs of one protocol and seed can be paired"
+        )
+    units_a, units_b = _unit_rows(read_trials(a)), _unit_rows(read_trials(b))
+    common = sorted(set(units_a) & set(units_b))
+    if not common:
+        raise ReportError(f"{a} and {b} share no finished trial or round")
+    for index in common:
+        if units_a[index][0]["seed"] != units_b[index][0]["seed"]:
+            raise ReportError(f"unit {index} has another seed in {a} than in {b}")
+    clutter = units_a[common[0]][-1]["end"] in ("cleared", "failure_limit")
+    if clutter:
+        removed_a = [sum(int(r["success"]) for r in units_a[i]) for i in common]
+        removed_b = [sum(int(r["success"]) for r in units_b[i]) for i in common]
+        differences = [float(y - x) for x, y in zip(removed_a, removed_b, strict=True)]
+        mean, low, high = mean_interval(differences)
+        return PairedComparison(
+            kind="clutter",
+            units=len(common),
+            a_score=sum(removed_a),
+            b_score=sum(removed_b),
+            total=sum(int(units_a[i][0]["scene_objects"]) for i in common),
+            only_a=sum(d < 0 for d in differences),
+            only_b=sum(d > 0 for d in differences),
+            difference=mean,
+            low=low,
+            high=high,
+            p_value=signed_rank_p(differences),
+        )
+    won_a = [int(units_a[i][-1]["success"]) for i in common]
+    won_b = [int(units_b[i][-1]["success"]) for i in common]
+    cells = Counter(zip(won_a, won_b, strict=True))
+    only_a, only_b = cells[(1, 0)], cells[(0, 1)]
+    low, high = paired_difference_interval(only_a, only_b, len(common))
+    return PairedComparison(
+        kind="isolated",
+        units=len(common),
+        a_score=sum(won_a),
+        b_score=sum(won_b),
+        total=len(common),
+        only_a=only_a,
+        only_b=only_b,
+        difference=(only_b - only_a) / len(common),
+        low=low,
+        high=high,
+        p_value=mcnemar_exact(only_a, only_b),
+    )
+
+
 def markdown_report(folders: list[Path]) -> str:
-    """A markdown table with one row per run (failures: see ``tables.failure_causes``)."""
+    """A markdown table with one row per run; later runs are paired with the first.
+
+    Failures are broken down as in ``tables.failure_causes``: collided before closing, and
+    repeats of the previous failed attempt of the round.
+    """
     lines = [
         "| run | planner | protocol | objects | attempts | success rate (95 % CI) "
-        "| removal rate | CTPG median ms | collision-free | failures: collided, repeated |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| removal rate | CTPG median ms | collision-free | failures | collided before "
+        "closing | repeated a failed grasp | paired with the first run |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for folder in folders:
+    for position, folder in enumerate(folders):
         s = load_summary(folder)
         f = failure_causes(read_trials(folder))
-        removal = f"{s['removal_rate']:.3f}" if s["removal_rate"] != "" else "-"
+        removal = f"{100 * s['removal_rate']:.1f} %" if s["removal_rate"] != "" else "-"
+        paired = "-" if position == 0 else _paired_cell(folders[0], folder)
         lines.append(
             f"| {folder} | {s['planner']} | {s['protocol']} | {s['objects']} | {s['attempts']} "
-            f"| {s['success_rate']:.3f} ({s['ci_low']:.3f}-{s['ci_high']:.3f}) | {removal} "
-            f"| {s['ctpg_ms_median']:.2f} | {s['collision_free_ratio']:.3f} "
-            f"| {f['failures']}: {f['collision']}, {f['repeated']} |"
+            f"| {100 * s['success_rate']:.1f} % ({100 * s['ci_low']:.1f}-"
+            f"{100 * s['ci_high']:.1f}) | {removal} | {s['ctpg_ms_median']:.2f} "
+            f"| {100 * s['collision_free_ratio']:.1f} % | {f['failures']} | {f['collision']} "
+            f"| {f['repeated']} | {paired} |"
         )
     return "\n".join(lines) + "\n"
 
 
-def _protocol_of(folder: Path) -> dict | None:
-    config = folder / CONFIG
-    return json.loads(config.read_text()).get("protocol") if config.is_file() else None
+def _paired_cell(first: Path, folder: Path) -> str:
+    try:
+        c = paired_comparison(first, folder)
+    except ReportError:
+        return "not pairable (another protocol or seed)"
+    if c.kind == "isolated":
+        effect = f"{100 * c.difference:+.1f} pts [{100 * c.low:+.1f}, {100 * c.high:+.1f}]"
+    elif math.isnan(c.low):
+        effect = f"{c.difference:+.2f} obj/round"
+    else:
+        effect = f"{c.difference:+.2f} obj/round [{c.low:+.2f}, {c.high:+.2f}]"
+    return f"{effect}, p = {c.p_value:.3g}"
 
 
 def _timing_free(folder: Path) -> list[dict]:
@@ -59,51 +256,49 @@ def _timing_free(folder: Path) -> list[dict]:
     ]
 
 
-def compare_runs(baseline: Path, new: Path, exact: bool = False) -> tuple[bool, list[str]]:
-    """Whether ``new`` regressed against ``baseline``, with one line per test.
+def first_difference(baseline: Path, new: Path) -> int | None:
+    """The first ``trials.csv`` line (header = 1) where the runs differ outside timings."""
+    pairs = itertools.zip_longest(_timing_free(baseline), _timing_free(new))
+    return next((i for i, (a, b) in enumerate(pairs, start=2) if a != b), None)
 
-    The rule: a one-sided two-proportion z-test at the 5 % level, on the success rate
-    (successes / attempts) and, for clutter-type runs, on the removal rate
-    (objects removed / objects placed, counting objects as independent trials). Either
-    significantly lower is a regression. With ``exact``, any difference in ``trials.csv``
-    outside its timing columns is one too: the check for a deterministic re-run.
+
+def compare_runs(baseline: Path, new: Path, exact: bool = False) -> tuple[bool, list[str]]:
+    """Whether ``new`` regressed against ``baseline``, with the lines that say why.
+
+    The rule: the paired comparison (see :func:`paired_comparison`) finds ``baseline``
+    significantly better at 5 %. With ``exact``, any difference in ``trials.csv`` outside
+    its timing columns is a regression too, if both runs come from the same platform
+    (identical fingerprints in ``config.json``); between platforms a difference is reported
+    and the paired test alone decides, since some numerics may not be pinned there.
 
     Raises:
-        ReportError: If a folder holds no run, or the runs used different protocols
-            (planners may differ).
+        ReportError: If a folder holds no run, or the runs cannot be paired.
     """
-    base, newer = load_summary(baseline), load_summary(new)
-    if _protocol_of(baseline) != _protocol_of(new):
-        raise ReportError(
-            f"{baseline} and {new} ran different protocols (see their config.json); "
-            "only runs of one protocol can be compared"
-        )
-    tests = [("success rate", "successes", "attempts")]
-    if base["removal_rate"] != "" and newer["removal_rate"] != "":
-        tests.append(("removal rate", "objects_removed", "objects_placed"))
-    regressed, lines = False, []
-    for label, hits, total in tests:
-        lower, z = significantly_lower(base[hits], base[total], newer[hits], newer[total])
-        regressed |= lower
-        lines.append(
-            f"{label}: baseline {base[hits]}/{base[total]}, new {newer[hits]}/{newer[total]}, "
-            f"z = {z:.2f} -> {'REGRESSION' if lower else 'ok'} (one-sided test at 5 %)"
-        )
+    comparison = paired_comparison(baseline, new)
+    regressed = comparison.verdict == "A"
+    lines = comparison.describe(str(baseline), str(new))
+    lines[-1] += " -> REGRESSION" if regressed else " -> ok"
     if exact:
-        mismatch = next(
-            (
-                i
-                for i, (a, b) in enumerate(
-                    itertools.zip_longest(_timing_free(baseline), _timing_free(new)), start=2
-                )
-                if a != b
-            ),
-            None,
-        )
-        regressed |= mismatch is not None
-        lines.append(
-            "trials.csv: identical to the baseline outside timing columns"
-            if mismatch is None
-            else f"trials.csv: DIFFERS from the baseline from line {mismatch} (timing aside)"
-        )
+        mismatch = first_difference(baseline, new)
+        platform_a = _config_of(baseline).get(PLATFORM)
+        platform_b = _config_of(new).get(PLATFORM)
+        same_platform = platform_a is not None and platform_a == platform_b
+        if mismatch is None:
+            lines.append("trials.csv: identical to the baseline outside timing columns")
+        elif same_platform:
+            regressed = True
+            lines.append(
+                f"trials.csv: DIFFERS from the baseline from line {mismatch} (timing aside), "
+                "on the same platform -> REGRESSION"
+            )
+        else:
+            why = (
+                "the baseline records no platform"
+                if platform_a is None or platform_b is None
+                else f"platforms differ: {describe_difference(platform_a, platform_b)}"
+            )
+            lines.append(
+                f"trials.csv: differs from the baseline from line {mismatch}, but {why}; "
+                "not an exact regression, the paired test decides"
+            )
     return regressed, lines

@@ -18,11 +18,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from graspbench.determinism import describe_difference, platform_fingerprint
+from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
 from graspbench.planners import Observation, load_planner
+from graspbench.planners.check import check_planner, synthetic_observation
+from graspbench.protocols.progress import Progress
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
 from graspbench.provenance import package_versions
@@ -65,7 +68,7 @@ FLOAT_DIGITS = 6
 """Decimals of floats in ``trials.csv`` (micrometres, microradians, nanoseconds)."""
 
 
-class RunError(ValueError):
+class RunError(GraspbenchError, ValueError):
     """A run that cannot start (refused output folder, mismatched resume, bad planner)."""
 
 
@@ -88,7 +91,7 @@ def units_of(protocol: Protocol) -> list[Unit]:
     """Every unit of a protocol, in index order."""
     if protocol.kind == "isolated":
         names = [spec.name for spec in object_set(protocol.objects)]
-        plan = [name for name in names for _ in range(protocol.trials_per_object)]
+        plan: list[str | None] = [name for name in names for _ in range(protocol.trials_per_object)]
     else:
         plan = [None] * protocol.rounds
     return [Unit(i, unit_seed(protocol.seed, i), name) for i, name in enumerate(plan)]
@@ -145,7 +148,7 @@ def _play(unit: Unit) -> list[dict]:
     options = {"object": unit.object} if unit.object else None
     obs, info = env.reset(seed=unit.seed, options=options)
     scene_objects = len(info["objects"])
-    rows = []
+    rows: list[dict] = []
     done = False
     while not done:
         observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
@@ -219,6 +222,7 @@ def config_of(protocol: Protocol, planner: str, planner_options: dict | None = N
         "planner": planner,
         "planner_options": planner_options or {},
         "versions": package_versions(),
+        "platform": platform_fingerprint(),
     }
 
 
@@ -265,6 +269,13 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             or stored.get("planner_options", {}) != config["planner_options"]
         ):
             raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
+        stored_platform = stored.get("platform")
+        if stored_platform and stored_platform.get("key") != config["platform"]["key"]:
+            raise RunError(
+                f"{out} holds a run made on another platform ("
+                f"{describe_difference(stored_platform, config['platform'])}); resuming it "
+                "here would mix rows of two platforms: use --overwrite"
+            )
         rows = _completed_rows(trials)
         # Rewrite without the rows of a unit that was cut off mid-way.
         partial = trials.with_suffix(".tmp")
@@ -308,8 +319,12 @@ def run_protocol(
         The path of ``summary.csv``.
     """
     # Fail fast, before any file is written: an unknown or unbuildable planner (a missing
-    # or corrupt checkpoint), or a bad object set.
-    load_planner(planner, planner_options)
+    # or corrupt checkpoint), one that breaks the planner contract, or a bad object set.
+    check_planner(
+        load_planner(planner, planner_options),
+        synthetic_observation(protocol.image_size),
+        name=planner,
+    )
     object_set(protocol.objects)
     executor = executor or Executor(workers=workers)
     executor.require()
@@ -323,17 +338,22 @@ def run_protocol(
         if new_file:
             writer.writeheader()
             handle.flush()
-        bar = tqdm(
+        bar = Progress(
             total=len(units),
-            initial=len(done),
+            done=len(done),
             unit="trial" if protocol.kind == "isolated" else "round",
-            disable=None if progress else True,
-            desc=f"{protocol.name} / {planner}",
+            label=f"{protocol.name} / {planner}",
+            enabled=progress,
         )
         for rows in _results(protocol, planner, todo, executor, planner_options):
             writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
             handle.flush()
-            bar.update(1)
+            clutter = protocol.kind != "isolated"
+            bar.update(
+                attempts=len(rows),
+                successes=sum(int(row["success"]) for row in rows),
+                placed=rows[0]["scene_objects"] if clutter else 0,
+            )
         bar.close()
     return write_tables(out)
 

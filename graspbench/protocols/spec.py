@@ -6,18 +6,26 @@ import sys
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+from graspbench.errors import GraspbenchError
+from graspbench.resources import data_root
+from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 KINDS = ("isolated", "clutter")
-MAX_SCENE_OBJECTS = 64
-"""As the environment's segmentation labels allow."""
-SCENES = ("isolated", "pile", "packed")
+NOT_FOR_KIND = {
+    "isolated": frozenset({"rounds", "num_objects"}),
+    "clutter": frozenset({"trials_per_object"}),
+}
+"""Protocol fields that a protocol of each kind does not use, so cannot override."""
+OVERRIDE_NAMES = {"trials_per_object": "--trials", "rounds": "--rounds"}
+"""How the command line spells the overridable fields."""
 
 
-class ProtocolError(ValueError):
+class ProtocolError(GraspbenchError, ValueError):
     """An unknown protocol or a malformed protocol file; the message names it."""
 
 
@@ -58,14 +66,27 @@ class Protocol:
         return asdict(self)
 
     def with_overrides(self, **overrides) -> Protocol:
-        """A copy with the non-None overrides applied and validated."""
+        """A copy with the non-None overrides applied and validated.
+
+        Raises:
+            ProtocolError: If an override does not apply to the protocol's kind
+                (``trials_per_object`` on a clutter-type protocol, ``rounds`` or
+                ``num_objects`` on an isolated one), or the result is invalid.
+        """
+        given = {k for k, v in overrides.items() if v is not None}
+        foreign = sorted(given & NOT_FOR_KIND[self.kind])
+        if foreign:
+            raise ProtocolError(
+                f"protocol '{self.name}' is of kind {self.kind}: "
+                f"{', '.join(OVERRIDE_NAMES.get(k, k) for k in foreign)} does not apply to it"
+            )
         changed = replace(self, **{k: v for k, v in overrides.items() if v is not None})
         return _validated(changed, "command-line override")
 
 
 def protocols_root() -> Path:
     """The repository's ``protocols/`` folder."""
-    return Path(__file__).resolve().parents[2] / "protocols"
+    return data_root() / "protocols"
 
 
 def protocol_names() -> list[str]:
@@ -101,7 +122,7 @@ def load_protocol(name_or_path: str) -> Protocol:
     if missing:
         raise ProtocolError(f"{path}: missing keys {', '.join(missing)}")
     for key, value in data.items():
-        expected = {"str": str, "int": int, "bool": bool}[known[key].type]
+        expected = {"str": str, "int": int, "bool": bool}[str(known[key].type)]
         if type(value) is not expected:
             raise ProtocolError(
                 f"{path}: '{key}' must be {known[key].type}, got {type(value).__name__}"
@@ -113,8 +134,8 @@ def _validated(protocol: Protocol, where: str) -> Protocol:
     problems = []
     if protocol.kind not in KINDS:
         problems.append(f"kind must be one of {', '.join(KINDS)}")
-    if protocol.scene not in SCENES:
-        problems.append(f"scene must be one of {', '.join(SCENES)}")
+    if protocol.scene not in SCENE_KINDS:
+        problems.append(f"scene must be one of {', '.join(SCENE_KINDS)}")
     if (protocol.kind == "isolated") != (protocol.scene == "isolated"):
         problems.append("kind 'isolated' goes with scene 'isolated', and only with it")
     if protocol.num_objects > MAX_SCENE_OBJECTS:

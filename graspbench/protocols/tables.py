@@ -45,6 +45,11 @@ REPEAT_RADIUS_PX = 5.0
 attempt of its round, which failed too, repeats that attempt."""
 
 
+def plural(count: int, word: str) -> str:
+    """``1 round``, ``2 rounds``."""
+    return f"{count} {word}" + ("" if count == 1 else "s")
+
+
 def read_trials(folder: Path) -> list[dict]:
     """The rows of a run's ``trials.csv``."""
     with open(folder / TRIALS, newline="") as handle:
@@ -149,3 +154,62 @@ def write_tables(folder: Path) -> Path:
     _write(folder / SUMMARY, SUMMARY_COLUMNS, [summarise(rows)])
     _write(folder / PER_OBJECT, PER_OBJECT_COLUMNS, per_object(rows))
     return folder / SUMMARY
+
+
+def format_summary(summary: dict, protocol: dict | None = None) -> str:
+    """A run's summary as an aligned text table, rates in percent with 95 % intervals.
+
+    Args:
+        summary: A :func:`summarise` row.
+        protocol: The run's protocol (``config.json``), for the heading and the stopping
+            rule of clutter-type runs.
+    """
+    s = summary
+    clutter = s["removal_rate"] != ""
+    heading = f"{s['protocol']} / {s['planner']} on {s['objects']}"
+    if protocol:
+        if clutter:
+            heading += (
+                f": {plural(s['rounds'], 'round')} of "
+                f"{protocol['scene']} scenes of "
+                f"{protocol['num_objects']} objects, seed {protocol['seed']}; a round ends "
+                f"when the table is empty or after {protocol['max_consecutive_failures']} "
+                "consecutive failures"
+            )
+        else:
+            heading += f": {s['attempts']} isolated trials, seed {protocol['seed']}"
+    rows = [
+        (
+            "grasp success rate (GSR)" if clutter else "success rate",
+            f"{100 * s['success_rate']:.1f} %",
+            f"[{100 * s['ci_low']:.1f}, {100 * s['ci_high']:.1f}]",
+            f"{s['successes']}/{s['attempts']} attempts",
+        )
+    ]
+    if clutter:
+        placed, removed = s["objects_placed"], s["objects_removed"]
+        low, high = wilson_interval(removed, placed)
+        rows.append(
+            (
+                "declutter rate (DR)",
+                f"{100 * s['removal_rate']:.1f} %" if placed else "-",
+                f"[{100 * low:.1f}, {100 * high:.1f}]",
+                f"{removed}/{placed} objects removed",
+            )
+        )
+    rows.append(("collision-free", f"{100 * s['collision_free_ratio']:.1f} %", "", ""))
+    rows.append(
+        (
+            "CTPG median",
+            f"{s['ctpg_ms_median']:.2f} ms",
+            f"p95 {s['ctpg_ms_p95']:.2f} ms",
+            "planning time per grasp",
+        )
+    )
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    lines = [heading]
+    for label, value, interval, count in rows:
+        lines.append(
+            f"  {label:<{widths[0]}}  {value:>{widths[1]}}  {interval:<{widths[2]}}  {count}"
+        )
+    return "\n".join(line.rstrip() for line in lines) + "\n"

@@ -37,6 +37,7 @@ from graspbench.sim.objectsets import (
     write_manifest,
 )
 from graspbench.sim.recipes import ADVERSARIAL, HOUSEHOLD, RECIPE_SETS, Recipe
+from graspbench.sim.world import vector3
 
 SET_SEEDS = {"household": 0, "adversarial": 1}
 """Seed of each recipe family; a recipe's generator is seeded with (family, index, variant)."""
@@ -129,7 +130,7 @@ def build_recipe_object(
         path=str(visual),
         collision_path=str(collision),
         rgba=recipe.rgba,
-        extents=tuple(float(e) for e in mesh.extents),
+        extents=vector3(mesh.extents),
         min_width=min_width(mesh),
         convex_parts=n_parts,
         antipodal_fraction=antipodal_fraction(mesh, np.random.default_rng(0)),

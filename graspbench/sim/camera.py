@@ -15,9 +15,8 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 DEFAULT_IMAGE_SIZE_PX = 128
-"""Default square image side (px). A GG-CNN2-sized network runs in about 11 ms at 128 px on
-a 2-core CPU (16 ms at 160 px, 49 ms at 300 px), leaving room inside the paper's 21 ms per
-grasp for post-processing."""
+"""Default square image side (px): small enough for a GG-CNN2-sized network to plan inside
+the paper's 21 ms per grasp on a CPU (docs/performance.md)."""
 DEFAULT_CAMERA_HEIGHT_M = 0.5
 """Height of the top-down camera's optical centre above the table top (m)."""
 DEFAULT_VIEW_SIZE_M = 0.32

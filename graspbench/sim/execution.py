@@ -265,7 +265,7 @@ def execute_grasp(
         for body, rise in lifted.items()
         if rise >= SUCCESS_LIFT_M and gripper.held_between_fingers(body)
     ]
-    grasped = max(held, key=lifted.get) if held else None
+    grasped = max(held, key=lambda body: lifted[body]) if held else None
     final_opening = gripper.opening()
     best_rise = lifted[grasped] if grasped is not None else max(lifted.values(), default=0.0)
     gripper_blowup = body_state_is_bad(

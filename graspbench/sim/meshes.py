@@ -60,7 +60,7 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
     try:
         if path.suffix.lower() == ".obj":
             # Parsed here: only geometry matters, and trimesh's OBJ textures need Pillow.
-            loaded = trimesh.Trimesh(*read_obj(path), process=False)
+            loaded: trimesh.Geometry = trimesh.Trimesh(*read_obj(path), process=False)
         else:
             _check_stl(path)
             loaded = trimesh.load(path, force="mesh", process=False)
@@ -93,7 +93,7 @@ def _check_stl(path: Path) -> None:
     raise ValueError("neither an ASCII STL nor a binary STL of consistent size")
 
 
-def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of an OBJ file, all groups merged, materials ignored.
 
     Polygons are split into triangle fans; ``f`` entries may be ``v``, ``v/vt``, ``v//vn``

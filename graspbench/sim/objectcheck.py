@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pybullet
@@ -38,7 +39,7 @@ from graspbench.sim.meshes import (
 from graspbench.sim.objects import ObjectSpec
 from graspbench.sim.objectsets import urdf_collision_mesh
 from graspbench.sim.scenes import SceneBuildError, build_scene
-from graspbench.sim.world import World
+from graspbench.sim.world import World, vector3
 
 ORACLE_CANDIDATES = 24
 """Grasps the oracle executes at most per object."""
@@ -100,9 +101,10 @@ def spec_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
     if spec.shape == "cylinder":
         radius, height = spec.size
         return trimesh.creation.cylinder(radius, height, sections=32)
+    path = cast(str, spec.path)  # mesh and URDF specs always name their file
     if spec.shape == "mesh":
-        return load_mesh(spec.path, spec.scale)
-    return urdf_collision_mesh(Path(spec.path), scale=spec.scale)
+        return load_mesh(path, spec.scale)
+    return urdf_collision_mesh(Path(path), scale=spec.scale)
 
 
 def oracle_candidates(
@@ -152,10 +154,10 @@ def oracle_candidates(
         for depth in (PAD_SAMPLE_INSET_M, FINGER_THICKNESS_M - PAD_SAMPLE_INSET_M)
         for side in (-FINGER_WIDTH_M / 2, 0.0, FINGER_WIDTH_M / 2)
     ]
-    pads = np.concatenate(pads)
+    pad_points = np.concatenate(pads)
     above = mesh_world.bounds[1][2] + FINGER_THICKNESS_M
-    origins = np.column_stack([pads[:, :2], np.full(len(pads), above)])
-    down = np.tile([0.0, 0.0, -1.0], (len(pads), 1))
+    origins = np.column_stack([pad_points[:, :2], np.full(len(pad_points), above)])
+    down = np.tile([0.0, 0.0, -1.0], (len(pad_points), 1))
     drop, _ = first_hits(mesh_world, origins, down)
     surface_z = (above - drop).reshape(-1, len(points))
     reachable = np.flatnonzero((surface_z <= fingertip_z + PAD_CLEARANCE_TOLERANCE_M).all(axis=0))
@@ -187,7 +189,7 @@ def check_object(spec: ObjectSpec, seed: int = 0) -> CheckResult:
         seed: Seeds the drop pose and the candidate sampling.
     """
     mesh = spec_mesh(spec)
-    extents = tuple(float(e) for e in (spec.extents or mesh.extents))
+    extents = vector3(spec.extents or mesh.extents)
     fraction = spec.antipodal_fraction
     if fraction is None:
         fraction = antipodal_fraction(mesh, np.random.default_rng(seed))

@@ -12,6 +12,8 @@ from pathlib import Path
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from graspbench.errors import GraspbenchError
+
 DEFAULT_DENSITY_KG_M3 = 500.0
 """Density for primitives without an explicit mass: light wood or packed cardboard."""
 DEFAULT_FRICTION = 0.6
@@ -23,7 +25,7 @@ ROLLING_FRICTION = 0.001
 seeded drops; at 1e-3 it rolls at most 5 cm, like a dowel on a wooden table."""
 
 
-class ObjectLoadError(RuntimeError):
+class ObjectLoadError(GraspbenchError, RuntimeError):
     """An object's files could not be loaded; the message names the file and why."""
 
 
@@ -139,8 +141,8 @@ def load_object(
     if spec.shape == "mesh" and spec.mass is None:
         raise ObjectLoadError(f"object '{spec.name}': a mesh object needs a mass")
     if spec.shape in ("mesh", "urdf"):
-        for path in {spec.path, spec.collision_path} - {None}:
-            if not Path(path).is_file():
+        for path in {spec.path, spec.collision_path}:
+            if path is not None and not Path(path).is_file():
                 raise ObjectLoadError(f"object '{spec.name}': file not found: {path}")
     try:
         if spec.shape == "urdf":

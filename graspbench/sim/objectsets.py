@@ -15,6 +15,7 @@ import os
 import xml.etree.ElementTree as ElementTree
 from dataclasses import replace
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 import pybullet
@@ -22,6 +23,8 @@ import pybullet_data
 import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
+from graspbench.errors import GraspbenchError
+from graspbench.resources import data_root
 from graspbench.sim._quiet import c_output_silenced
 from graspbench.sim.gripper import MAX_OPENING_M
 from graspbench.sim.meshes import (
@@ -38,7 +41,7 @@ from graspbench.sim.objects import (
     ObjectLoadError,
     ObjectSpec,
 )
-from graspbench.sim.world import WORKSPACE_SIZE_M
+from graspbench.sim.world import WORKSPACE_SIZE_M, vector3
 
 SHIPPED_SETS = ("household", "adversarial", "train")
 """Sets whose files ship under ``objects/``."""
@@ -77,13 +80,13 @@ MAX_MASS_KG = 0.5
 """Masses derived from volume are clipped into this plausible household range (kg)."""
 
 
-class UnknownObjectSetError(ValueError):
+class UnknownObjectSetError(GraspbenchError, ValueError):
     """An object set name that is neither built in nor an existing folder."""
 
 
 def objects_root() -> Path:
     """The folder holding the shipped sets (``$GRASPBENCH_OBJECTS`` or the repo's objects/)."""
-    default = Path(__file__).resolve().parents[2] / "objects"
+    default = data_root() / "objects"
     return Path(os.environ.get(OBJECTS_ENV, default))
 
 
@@ -97,6 +100,18 @@ def resolve_path(text: str, folder: Path) -> Path:
 def mass_from_volume(volume_m3: float, density: float = DEFAULT_DENSITY_KG_M3) -> float:
     """Mass (kg) of ``volume_m3`` (m^3) at ``density`` (kg/m^3), clipped to MIN/MAX_MASS_KG."""
     return float(np.clip(volume_m3 * density, MIN_MASS_KG, MAX_MASS_KG))
+
+
+@overload
+def _float(
+    row: dict, key: str, default: float, where: str, minimum: float = ..., positive: bool = ...
+) -> float: ...
+
+
+@overload
+def _float(
+    row: dict, key: str, default: None, where: str, minimum: float = ..., positive: bool = ...
+) -> float | None: ...
 
 
 def _float(
@@ -174,7 +189,7 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
         visual = resolve_path(row["visual"].strip(), folder)
         collision_text = (row.get("collision") or "").strip()
         collision = resolve_path(collision_text, folder) if collision_text else None
-        extents = tuple(
+        extents = vector3(
             _float(row, f"extent_{axis}_m", math.nan, where, positive=True) for axis in "xyz"
         )
         specs.append(
@@ -283,7 +298,7 @@ def _mesh_spec(
         path=str(visual),
         scale=scale,
         rgba=rgba or DEFAULT_MESH_RGBA,
-        extents=tuple(float(e) for e in (extents or mesh.extents)),
+        extents=vector3(extents or mesh.extents),
         min_width=narrowest,
         antipodal_fraction=antipodal,
         source=source,
@@ -315,7 +330,7 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
     if friction is None:
         own = root.find(".//contact/lateral_friction")
         try:
-            friction = float(own.get("value")) if own is not None else DEFAULT_FRICTION
+            friction = float(own.get("value", "")) if own is not None else DEFAULT_FRICTION
         except (TypeError, ValueError):
             raise ObjectLoadError(f"{urdf}: lateral_friction is not a number") from None
     for geometry in root.iter("mesh"):
@@ -345,7 +360,7 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
         friction=friction,
         path=str(urdf),
         scale=scale,
-        extents=tuple(float(e) for e in collision.extents),
+        extents=vector3(collision.extents),
         min_width=narrowest,
         convex_parts=sum(count_obj_parts(p) for p in collision_files) or 1,
         source=f"user URDF {urdf.name}",

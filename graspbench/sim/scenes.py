@@ -12,13 +12,16 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet
 
+from graspbench.errors import GraspbenchError
 from graspbench.sim.objects import ObjectSpec, find_object, load_object
-from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
+from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World, vector3
 
 SCENE_KINDS = ("isolated", "pile", "packed")
+MAX_SCENE_OBJECTS = 64
+"""Most objects a scene may hold (the segmentation observation's label range)."""
 
 
-class SceneBuildError(RuntimeError):
+class SceneBuildError(GraspbenchError, RuntimeError):
     """A scene could not be built (an object never came to rest in the workspace)."""
 
 
@@ -33,8 +36,8 @@ PILE_BOX_INNER_M = 0.16
 PILE_BASE_OBJECTS = 5
 PILE_BOX_GROWTH_M = 0.016
 """The box grows by this much per object beyond PILE_BASE_OBJECTS (m), up to
-PILE_BOX_MAX_INNER_M: dropped into the 0.16 m box, a 10-object household pile kept 3-6
-objects after the box was lifted (8 seeds); in a 0.24 m box it kept 6-9."""
+PILE_BOX_MAX_INNER_M, so that a larger pile keeps most of its objects in the workspace when
+the box is lifted (docs/benchmark.md, "Pile box")."""
 PILE_BOX_MAX_INNER_M = 0.24
 PILE_DROP_INSET_M = 0.03
 """Drop points are uniform in a square this much smaller than the box on each side (m):
@@ -79,12 +82,19 @@ def random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, fl
     """A uniformly distributed rotation (x, y, z, w)."""
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
-    return tuple(float(x) for x in q)
+    x, y, z, w = (float(v) for v in q)
+    return x, y, z, w
+
+
+def quaternion(values) -> tuple[float, float, float, float]:
+    """A quaternion (x, y, z, w) as a tuple of Python floats."""
+    x, y, z, w = (float(v) for v in values)
+    return x, y, z, w
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """Rotation (x, y, z, w) about world +z by ``yaw`` (rad)."""
-    return tuple(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
+    return quaternion(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
 
 
 def _drop(world: World, spec: ObjectSpec, xy, orientation, floor_z: float) -> int:
@@ -231,8 +241,8 @@ def scene_contents(world: World) -> list[PlacedObject]:
         PlacedObject(
             name=obj.name,
             index=obj.index,
-            position=tuple(float(x) for x in poses[obj.body_id][0]),
-            orientation=tuple(float(x) for x in poses[obj.body_id][1]),
+            position=vector3(poses[obj.body_id][0]),
+            orientation=quaternion(poses[obj.body_id][1]),
         )
         for obj in sorted(world.objects.values(), key=lambda o: o.index)
     ]

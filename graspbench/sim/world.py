@@ -19,9 +19,8 @@ from graspbench.sim._quiet import c_output_silenced
 TIME_STEP_S = 1.0 / 240.0
 """Fixed physics time step (s)."""
 SOLVER_ITERATIONS = 100
-"""Constraint-solver iterations per step. Over 100 seeded aimed isolated grasps, 50 (PyBullet's
-default) held 51, 80 held 58, 100 held 63 and 150 held 60: fewer let grasped objects slip out;
-more only cost time (0.47 ms vs 0.68 ms per step in a 5-object pile)."""
+"""Constraint-solver iterations per step: fewer let grasped objects slip out of the fingers,
+more only cost time (the measurements are in docs/benchmark.md, "Solver iterations")."""
 GRAVITY_M_S2 = 9.81
 
 TABLE_HALF_EXTENT_M = 0.5
@@ -96,6 +95,12 @@ class SceneObject:
     body_id: int
     name: str
     index: int
+
+
+def vector3(values) -> tuple[float, float, float]:
+    """A 3-vector as a tuple of Python floats."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
 
 
 def body_state_is_bad(position, orientation, linear, angular) -> bool:
@@ -177,7 +182,7 @@ class World:
         record = RemovedObject(
             name=obj.name,
             reason=reason,
-            position=tuple(float(x) for x in position),
+            position=vector3(position),
             step=self.step_count,
         )
         self.p.removeBody(body_id)
@@ -228,7 +233,7 @@ class World:
                     RemovedObject(
                         name=self.objects[body_id].name,
                         reason=reason,
-                        position=tuple(float(x) for x in position),
+                        position=vector3(position),
                         step=self.step_count,
                     )
                 )
