@@ -42,6 +42,45 @@ FAILURE_BGR = (40, 40, 220)
 class PlanarGraspEnv(gym.Env):
     """A table with objects, a free-floating parallel-jaw gripper and a top-down depth camera.
 
+    ## Description
+
+    One step is one planar grasp attempt, the paper's setting: the agent sees a top-down
+    depth image and names a grasp in the image; the gripper descends along the optical axis
+    to 1 cm past the depth at the grasp centre, closes, lifts 15 cm and holds. A grasped
+    object is removed, so a clutter episode is the paper's clutter removal.
+
+    ## Action Space
+
+    ``Box(4,)`` float32 over (u, v, phi, w): the grasp centre's column and row (px, inside
+    the image), the closing axis's angle (rad in [-pi/2, pi/2], anticlockwise in the image,
+    which is anticlockwise about world +z) and the opening width (px in [0, 150]). Actions
+    outside the box are clipped to it.
+
+    ## Observation Space
+
+    ``Dict`` with ``observation_keys``: ``depth`` ``Box(0, 1, (H, W), float32)``, metres
+    along the optical axis (0 where a pixel has no reading); ``rgb`` ``(H, W, 3)`` uint8;
+    ``segmentation`` ``(H, W)`` int32, 0 for the background and i + 1 for the i-th object
+    added to the scene.
+
+    ## Rewards
+
+    1.0 when an object rose at least 10 cm and is held between both fingers, else 0.0.
+
+    ## Starting State
+
+    ``reset(seed=...)`` builds the scene from that seed alone: one object at a random pose
+    (``isolated``), objects dropped into a box that is then removed (``pile``) or standing
+    upright, not touching (``packed``); ``options={"object": name}`` picks an isolated
+    scene's object.
+
+    ## Episode End
+
+    Terminated when no object is left in the workspace; truncated after
+    ``max_consecutive_failures`` failed attempts in a row.
+
+    ## Arguments
+
     Args:
         objects: An object set: ``household``, ``adversarial``, ``train``, ``primitives``,
             or a folder of .obj/.stl/.urdf files (see ``graspbench.sim.objectsets``).
@@ -53,25 +92,21 @@ class PlanarGraspEnv(gym.Env):
         max_consecutive_failures: The episode is truncated after this many failed attempts
             in a row.
         render_mode: None or ``"rgb_array"``.
-        observation_keys: Which of ``"depth"`` (H, W) float32 metres, ``"rgb"`` (H, W, 3)
-            uint8 and ``"segmentation"`` (H, W) int32 (0 for background, i + 1 for the
-            i-th object added to the scene) to observe.
+        observation_keys: Which of ``"depth"``, ``"rgb"`` and ``"segmentation"`` to observe.
         gui: Show the PyBullet GUI (needs a display).
         execution: Speeds and step budgets of grasp execution.
         settle_steps: Settling budget when a scene is built (steps of 1/240 s).
 
-    Observation:
-        A Dict with ``observation_keys``; depth is in metres along the optical axis.
+    ## Info
 
-    Action:
-        Box over (u, v, phi, w): centre column and row (px), closing-axis angle
-        (rad, anticlockwise in the image) and opening width (px).
+    ``intrinsics`` (fx, fy, cx, cy, width, height in px), ``camera_pose`` (4x4
+    camera-to-world, OpenCV axes), ``objects`` (the scene's objects and poses),
+    ``removed`` (objects removed during this call, and why); after a step also the
+    attempt record of ``graspbench.sim.execution.GraspAttempt`` and ``blowup``.
 
-    Info:
-        ``intrinsics`` (fx, fy, cx, cy, width, height in px), ``camera_pose`` (4x4
-        camera-to-world, OpenCV axes), ``objects`` (the scene's objects and poses),
-        ``removed`` (objects removed during this call, and why); after a step also the
-        attempt record of ``graspbench.sim.execution.GraspAttempt`` and ``blowup``.
+    ## Version History
+
+    - v0: the first version (``graspbench/PlanarGrasp-v0``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}

@@ -1,0 +1,228 @@
+"""``graspbench experiment``: the paper's experiments and the planner table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from graspbench.cli.options import (
+    add_workers,
+    names,
+    positive,
+)
+from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
+from graspbench.learning.config import INITS
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from graspbench.experiments import planners
+
+    try:
+        seeds = [int(seed) for seed in names(args.seeds)]
+    except ValueError:
+        raise ExperimentError(
+            f"--seeds takes whole numbers separated by commas, not '{args.seeds}'"
+        ) from None
+    if not seeds:
+        raise ExperimentError("--seeds names no seed")
+    trained_rows = args.name != "planners" or any(
+        name not in planners.SHIPPED for name in names(args.planners)
+    )
+    if args.data is None and trained_rows:
+        raise ExperimentError(
+            f"experiment {args.name} needs --data DIR (the dataset its runs train on)"
+        )
+    settings = ExperimentSettings(
+        data=args.data or Path("."),
+        runs=args.runs,
+        epochs=args.epochs,
+        seed=seeds[0],
+        workers=args.workers,
+        physical_images=args.physical_images,
+        scale_images=args.scale_images,
+        protocol=args.sim_protocol
+        or ("clutter-paper" if args.name == "clutter" else "isolated-paper"),
+        objects=args.sim_objects,
+        overwrite=args.overwrite,
+        init=args.init,
+    )
+    command = "graspbench " + " ".join(args.argv)
+    rows, table = EXPERIMENTS[args.name](args, settings, seeds, command)
+    print(f"{len(rows)} rows written to {table}")
+    return 0
+
+
+def _planners(args, settings, seeds, command) -> tuple[list[dict], Path]:
+    from graspbench.experiments import paper, planners
+
+    if args.init != DEFAULT_INIT:
+        raise ExperimentError("--init applies to labels, sam and clutter, not planners")
+    table = args.table or planners.PLANNERS_TABLE
+    rows = planners.planner_table(names(args.planners), names(args.protocols), settings, table)
+    paper.write_command(table, command)
+    return rows, table
+
+
+def _labels_grid(args):
+    from graspbench.experiments import paper
+
+    return paper.labels_grid(subset_images=args.subset_images)
+
+
+def _sam_grid(args):
+    from graspbench.experiments import paper
+
+    return paper.sam_grid()
+
+
+def _clutter_grid(args):
+    from graspbench.experiments import paper
+
+    if args.clutter_data is None:
+        raise ExperimentError("experiment clutter needs --clutter-data DIR")
+    return paper.clutter_grid(args.clutter_data)
+
+
+def _init_grid(args):
+    from graspbench.experiments import paper
+
+    if args.init != DEFAULT_INIT:
+        raise ExperimentError("experiment init trains every run under each --init")
+    return paper.init_grid()
+
+
+def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: bool = False):
+    """An experiment of training runs: its grid, its table in ``experiments.paper``."""
+
+    def run(args, settings, seeds, command) -> tuple[list[dict], Path]:
+        from graspbench.experiments import paper
+
+        table = args.table or getattr(paper, table_name)
+        inits = INITS if every_init else None
+        rows = paper.run_table(grid(args), settings, table, command, seeds=seeds, inits=inits)
+        if plot:
+            print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
+        return rows, table
+
+    return run
+
+
+EXPERIMENTS = {
+    "labels": _paper_experiment(_labels_grid, "LABELS_TABLE", plot=True),
+    "sam": _paper_experiment(_sam_grid, "SAM_TABLE"),
+    "clutter": _paper_experiment(_clutter_grid, "CLUTTER_TABLE"),
+    "init": _paper_experiment(_init_grid, "INIT_TABLE", every_init=True),
+    "planners": _planners,
+}
+"""Each experiment by name: (args, settings, seeds, command) -> (rows written, table)."""
+
+
+def register(commands) -> None:
+    """Add this command's parser to the ``graspbench`` subcommands."""
+    from graspbench.experiments.paper import SUBSET_IMAGES
+    from graspbench.experiments.planners import DEFAULT_PLANNERS, PROTOCOL_CELLS
+
+    defaults = ExperimentSettings(data=Path("."))
+    experiment = commands.add_parser(
+        "experiment",
+        help="the paper's experiments: data efficiency, SAM ablation, planner table",
+    )
+    experiment.add_argument(
+        "name",
+        choices=tuple(EXPERIMENTS),
+        help="labels: losses x labels per image (results/data_efficiency.csv and .png); "
+        "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
+        "data on the clutter protocol (results/clutter_ablation.csv); init: the plateau-bound "
+        "MLGSL runs and a control under each initialisation (results/init.csv); planners: "
+        "every planner on every protocol (results/planners.csv)",
+    )
+    experiment.add_argument(
+        "--data",
+        type=Path,
+        help="dataset the runs train and validate on (planners: only for the trained rows)",
+    )
+    experiment.add_argument(
+        "--table", type=Path, help="table to write (default: the experiment's file in results/)"
+    )
+    experiment.add_argument(
+        "--runs",
+        type=Path,
+        default=defaults.runs,
+        help="folder of the cached training runs, shared by the experiments (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--epochs",
+        type=positive(1),
+        default=defaults.epochs,
+        help="training epochs of every run (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--seeds",
+        default=str(defaults.seed),
+        help="comma-separated seeds; labels, sam and clutter repeat every run with each "
+        "(rows per seed), planners trains with the first (default: %(default)s)",
+    )
+    add_workers(
+        experiment,
+        default=defaults.workers,
+        what="runs trained at once, one process and thread each; protocol workers of the "
+        "planner table",
+    )
+    experiment.add_argument(
+        "--physical-images",
+        type=positive(0),
+        default=defaults.physical_images,
+        help="validation images with 100 executed uniform grasps each, for accuracy and "
+        "recall (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--scale-images",
+        type=positive(1),
+        default=defaults.scale_images,
+        help="validation images that choose each run's width scale (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--sim-protocol",
+        metavar="NAME|FILE",
+        help="protocol every run is evaluated on in simulation (default: isolated-paper; "
+        "clutter-paper for experiment clutter)",
+    )
+    experiment.add_argument(
+        "--sim-objects",
+        metavar="SET|DIR",
+        help="object set of that protocol (default: the protocol's own)",
+    )
+    experiment.add_argument(
+        "--subset-images",
+        type=positive(1),
+        default=SUBSET_IMAGES,
+        help="labels: training images of the small-dataset runs (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--clutter-data",
+        type=Path,
+        help="clutter: the collision-free clutter dataset (graspbench dataset --scenes clutter)",
+    )
+    experiment.add_argument(
+        "--planners",
+        default=",".join(DEFAULT_PLANNERS),
+        help="planners: comma-separated rows (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--protocols",
+        default=",".join(PROTOCOL_CELLS),
+        help="planners: comma-separated protocols, NAME or NAME:OBJECTS (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--init",
+        choices=INITS,
+        default=defaults.init,
+        help="labels, sam, clutter: weight initialisation of every run; other than the "
+        "default, run folders and rows say it; init uses each (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="retrain runs and rerun protocol cells made with other settings",
+    )
+    experiment.set_defaults(handler=_experiment)

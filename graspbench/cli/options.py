@@ -1,0 +1,161 @@
+"""Options and argument types shared by the ``graspbench`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+DEFAULT_RUNS = "runs"
+"""Default parent of run folders (git-ignored; results/ holds only reference tables)."""
+
+
+def executor_of(args: argparse.Namespace):
+    """The executor the ``--executor``, ``--workers`` and ``--ray-address`` options name."""
+    from graspbench.parallel import Executor
+
+    return Executor(kind=args.executor, workers=args.workers, ray_address=args.ray_address)
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--executor`` and ``--ray-address`` (``--workers`` is the command's own)."""
+    parser.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the work runs: local processes (--workers) or a Ray cluster "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="with --executor ray: 'auto' or HOST:PORT of a running cluster; without it a "
+        "local Ray instance with --workers CPUs is started",
+    )
+
+
+def planner_option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> (key, value); the value is read as a TOML literal, else a string."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a Python name, got '{text}'")
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    try:
+        value = tomllib.loads(f"value = {raw}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--model``, ``--selection``, ``--width-scale`` and ``--planner-option``.
+
+    The first three are the learned planners' options; the repeatable ``--planner-option
+    KEY=VALUE`` passes a keyword argument to any planner's constructor.
+    """
+    from pathlib import Path
+
+    parser.add_argument("--model", type=Path, help="checkpoint for a learned planner")
+    parser.add_argument(
+        "--selection",
+        choices=("peak", "sample"),
+        help="learned planners: the peak of Q (default) or a pixel sampled in proportion to Q",
+    )
+    parser.add_argument(
+        "--width-scale",
+        type=positive_float,
+        help="learned planners: open this many times the predicted width (default: the "
+        "planner's, chosen on validation images: mlgsl 1.15, ggcnn2 2.0)",
+    )
+    parser.add_argument(
+        "--planner-option",
+        type=planner_option,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword argument of the planner's constructor, repeatable (VALUE read as a "
+        'TOML literal: 3, 0.5, true, "text"; else as text), e.g. --planner-option top=5',
+    )
+
+
+def planner_options(args: argparse.Namespace) -> dict:
+    """The planner's constructor options from ``--planner-option``, ``--model`` and the like."""
+    options: dict = dict(getattr(args, "planner_option", None) or [])
+    if getattr(args, "model", None) is not None:
+        options["model"] = str(args.model)
+    if getattr(args, "selection", None) is not None:
+        options["selection"] = args.selection
+    if getattr(args, "width_scale", None) is not None:
+        options["width_scale"] = args.width_scale
+    return options
+
+
+def names(text: str) -> list[str]:
+    """A comma-separated list, empty items dropped."""
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def safe_name(name: str) -> str:
+    """``name`` with every character but letters, digits, ``-`` and ``_`` replaced by ``_``."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def fraction(text: str) -> float:
+    """An argument type: a number in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is not in [0, 1]")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """An argument type: a number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive")
+    return value
+
+
+def positive(minimum: int):
+    """An argument type: a whole number of at least ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is below the minimum {minimum}")
+        return value
+
+    return parse
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit status 2."""
+
+    def error(self, message: str):  # noqa: D102
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def add_workers(parser: argparse.ArgumentParser, default: int = 1, what: str = "") -> None:
+    """Add ``--workers N`` (at least 1); ``what`` says what the workers run."""
+    text = what or "worker processes, or Ray actors"
+    parser.add_argument(
+        "--workers", type=positive(1), default=default, help=f"{text} (default: %(default)s)"
+    )
+
+
+def add_resume_overwrite(parser: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--resume`` and ``--overwrite``, mutually exclusive, for an output of ``what``."""
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help=f"continue an interrupted {what}")
+    again.add_argument("--overwrite", action="store_true", help=f"replace a {what} in --out")
