@@ -33,6 +33,7 @@ from graspbench.dataset.storage import (
     encode_depth,
     shard_name,
 )
+from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
@@ -327,9 +328,7 @@ def _camera_record(options: DatasetOptions) -> dict:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    partial = path.with_suffix(".tmp")
-    partial.write_text(json.dumps(data, indent=2) + "\n")
-    partial.replace(path)
+    write_text_atomically(path, json.dumps(data, indent=2) + "\n")
 
 
 def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: bool) -> dict:
@@ -402,11 +401,9 @@ def _save_shard(out: Path, shard: int, records: list[dict], options: DatasetOpti
     for name in STAT_FIELDS:
         arrays[name] = np.array([r["stats"][name] for r in records], dtype=np.int64)
     path = out / shard_name(shard)
-    partial = path.with_name(path.name + ".tmp")
-    with open(partial, "wb") as handle:
+    with replaced_on_success(path) as partial, open(partial, "wb") as handle:
         # NumPy's stub types **arrays against its allow_pickle keyword.
         np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
-    partial.replace(path)
     return {
         "file": path.name,
         "first": int(records[0]["index"]),

@@ -27,6 +27,7 @@ from graspbench.learning.config import (
     LOSSES,
     SAM_PLACEMENTS,
 )
+from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import ordered_map
 
 RESULT = "result.json"
@@ -317,9 +318,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "row": row,
         "physical_top1_by_width_scale": {str(s): r for s, r in by_scale.items()},
     }
-    partial = folder / (RESULT + ".partial")
-    partial.write_text(json.dumps(record, indent=2) + "\n")
-    partial.replace(folder / RESULT)
+    write_text_atomically(folder / RESULT, json.dumps(record, indent=2) + "\n")
     return row
 
 
@@ -405,14 +404,15 @@ def write_rows(path: Path, columns: Sequence[str], rows: Iterable[dict]) -> list
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial")
     written = []
-    with open(partial, "w", newline="") as handle:
+    with (
+        replaced_on_success(path, ".partial") as partial,
+        open(partial, "w", newline="") as handle,
+    ):
         writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({c: format_value(row.get(c)) for c in columns})
             handle.flush()
             written.append(row)
-    partial.replace(path)
     return written

@@ -30,7 +30,8 @@ from graspbench.learning.models import (
     preprocess,
     quality,
 )
-from graspbench.planners.selection import GraspMaps
+from graspbench.maps import GraspMaps
+from graspbench.outputs import replaced_on_success
 
 CHECKPOINT_FORMAT = 1
 REQUIRED_META = ("arch", "sam", "loss", "q_activation")
@@ -48,9 +49,8 @@ def save_checkpoint(path: Path, model: nn.Module, meta: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-    partial = path.with_name(path.name + ".tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, "state_dict": state, "meta": meta}, partial)
-    partial.replace(path)
+    with replaced_on_success(path) as partial:
+        torch.save({"format": CHECKPOINT_FORMAT, "state_dict": state, "meta": meta}, partial)
 
 
 def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:

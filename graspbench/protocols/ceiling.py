@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
 from graspbench.errors import GraspbenchError
 from graspbench.parallel import Executor, ordered_map, shipment
 from graspbench.protocols.metrics import wilson_interval
@@ -87,8 +88,6 @@ def _trial(unit: Unit) -> TrialCeiling:
 
 
 def _measure(unit: Unit) -> TrialCeiling:
-    from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
-
     protocol: Protocol = _WORKER["protocol"]
     env = _WORKER["env"]
     n = _WORKER["candidates"]

@@ -22,6 +22,7 @@ import numpy as np
 from graspbench.determinism import describe_difference, platform_fingerprint
 from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
+from graspbench.outputs import replaced_on_success
 from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
 from graspbench.planners import Observation, load_planner
 from graspbench.planners.check import check_planner, synthetic_observation
@@ -278,12 +279,10 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             )
         rows = _completed_rows(trials)
         # Rewrite without the rows of a unit that was cut off mid-way.
-        partial = trials.with_suffix(".tmp")
-        with open(partial, "w", newline="") as handle:
+        with replaced_on_success(trials) as partial, open(partial, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=COLUMNS, lineterminator="\n")
             writer.writeheader()
             writer.writerows(rows)
-        partial.replace(trials)
         done = {int(row["round"]) for row in rows}
     (out / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     return done

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspbench.outputs import replaced_on_success
 from graspbench.protocols.metrics import wilson_interval
 
 TRIALS = "trials.csv"
@@ -139,13 +140,11 @@ def per_object(rows: list[dict]) -> list[dict]:
 
 
 def _write(path: Path, columns, rows) -> None:
-    partial = path.with_suffix(".tmp")
-    with open(partial, "w", newline="") as handle:
+    with replaced_on_success(path) as partial, open(partial, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: f"{v:.4f}" if isinstance(v, float) else v for k, v in row.items()})
-    partial.replace(path)
 
 
 def write_tables(folder: Path) -> Path:
