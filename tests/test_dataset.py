@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -251,9 +249,8 @@ def test_augmentation_turns_angles_with_the_image():
     assert not inside.any()
 
 
-def test_dataset_cli_generates_and_describes(tmp_path):
+def test_dataset_cli_generates_and_describes(tmp_path, run_cli):
     out = tmp_path / "ds"
-    command = [sys.executable, "-m", "graspbench.cli"]
     args = [
         "dataset",
         "--objects",
@@ -267,17 +264,15 @@ def test_dataset_cli_generates_and_describes(tmp_path):
         "--out",
         str(out),
     ]
-    done = subprocess.run(command + args, capture_output=True, text=True, timeout=120)
+    done = run_cli(*args)
     assert done.returncode == 0, done.stderr
     assert "1 images" in done.stdout
-    info = subprocess.run(command + ["dataset", "info", str(out)], capture_output=True, text=True)
+    info = run_cli("dataset", "info", out)
     assert info.returncode == 0 and "labels per image" in info.stdout
-    again = subprocess.run(command + args, capture_output=True, text=True, timeout=120)
+    again = run_cli(*args)
     assert again.returncode == 2 and "--resume" in again.stderr
     assert "Traceback" not in again.stderr
-    missing = subprocess.run(
-        command + ["dataset", "info", str(tmp_path)], capture_output=True, text=True
-    )
+    missing = run_cli("dataset", "info", tmp_path)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
 
 

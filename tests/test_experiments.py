@@ -1,8 +1,6 @@
 """The experiment commands on a 4-image dataset: tables, caching, plots, errors."""
 
 import csv
-import subprocess
-import sys
 from dataclasses import replace
 
 import pytest
@@ -252,67 +250,46 @@ def test_the_planner_table_runs_shipped_and_trained_planners(tmp_path, small_dat
 
 
 def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
-    tmp_path, small_dataset
+    tmp_path, small_dataset, run_cli, monkeypatch
 ):
-    base = [sys.executable, "-m", "graspbench.cli", "experiment"]
     common = _tiny_options(small_dataset, tmp_path, "ci")
-    done = subprocess.run(
-        [*base, "sam", *common, "--table", str(tmp_path / "sam.csv")],
-        capture_output=True,
-        text=True,
-    )
+    done = run_cli("experiment", "sam", *common, "--table", tmp_path / "sam.csv")
     assert done.returncode == 0, done.stderr
     assert len(_read(tmp_path / "sam.csv")) == 4
     assert "experiment sam" in (tmp_path / "sam.command").read_text()
-    bad = subprocess.run(
-        [*base, "planners", *common, "--planners", "random,nope"], capture_output=True, text=True
-    )
+    bad = run_cli("experiment", "planners", *common, "--planners", "random,nope")
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr
     for name, message in (("planners", "not planners"), ("init", "under each --init")):
-        other_init = subprocess.run(
-            [*base, name, *common, "--init", "kaiming"], capture_output=True, text=True
-        )
+        other_init = run_cli("experiment", name, *common, "--init", "kaiming")
         assert other_init.returncode == 2 and message in other_init.stderr
-    missing = subprocess.run(
-        [*base, "labels", "--data", str(tmp_path / "none")],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    monkeypatch.chdir(tmp_path)
+    missing = run_cli("experiment", "labels", "--data", tmp_path / "none")
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
     # A bad protocol or object set is refused before anything trains.
     for option, value in (("--sim-protocol", "nope"), ("--sim-objects", "nope")):
-        bad = subprocess.run(
-            [*base, "sam", *common, option, value, "--table", str(tmp_path / "bad.csv")],
-            capture_output=True,
-            text=True,
-        )
+        bad = run_cli("experiment", "sam", *common, option, value, "--table", tmp_path / "bad.csv")
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
         assert "nope" in bad.stderr and not (tmp_path / "bad.csv.partial").exists()
     assert not (tmp_path / "results").exists()  # nothing written, not even a partial table
 
 
 def test_clutter_ablation_trains_on_each_dataset_and_runs_a_clutter_protocol(
-    tmp_path, small_dataset
+    tmp_path, small_dataset, run_cli, monkeypatch
 ):
     clutter = tmp_path / "clutter"
     generate_dataset(CLUTTER, clutter, workers=1, progress=False)
     command = [
-        sys.executable,
-        "-m",
-        "graspbench.cli",
         "experiment",
         "clutter",
         *_tiny_options(small_dataset, tmp_path, "ci_clutter"),
         "--table",
-        str(tmp_path / "ablation.csv"),
+        tmp_path / "ablation.csv",
     ]
-    no_data = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    monkeypatch.chdir(tmp_path)
+    no_data = run_cli(*command)
     assert no_data.returncode == 2 and "--clutter-data" in no_data.stderr
-    done = subprocess.run(
-        [*command, "--clutter-data", str(clutter)], capture_output=True, text=True, cwd=tmp_path
-    )
+    done = run_cli(*command, "--clutter-data", clutter)
     assert done.returncode == 0, done.stderr
     rows = _read(tmp_path / "ablation.csv")
     assert [r["run"] for r in rows] == [

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -290,15 +288,12 @@ def test_physical_scores_execute_sampled_grasps(tmp_path, small_dataset):
     assert 0.0 <= scores.top1_success <= 1.0
 
 
-def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
-    command = [sys.executable, "-m", "graspbench.cli"]
+def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset, run_cli):
     out = tmp_path / "cli.pt"
-    trained = subprocess.run(
-        command
-        + ["train", "--arch", "ggcnn2", "--loss", "imgmse", "--data", str(small_dataset),
-           "--labels-per-image", "4", "--epochs", "1", "--physical-val", "1",
-           "--width-weight", "10", "--out", str(out)],
-        capture_output=True, text=True, timeout=300,
+    trained = run_cli(
+        "train", "--arch", "ggcnn2", "--loss", "imgmse", "--data", small_dataset,
+        "--labels-per-image", "4", "--epochs", "1", "--physical-val", "1",
+        "--width-weight", "10", "--out", out,
     )  # fmt: skip
     assert trained.returncode == 0, trained.stderr
     assert "val Top-1" in trained.stdout and "physical Top-1" in trained.stdout and out.exists()
@@ -306,29 +301,24 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset):
     assert meta["metrics"]["selected_by"] == "val_physical_top1"
     assert 0.0 <= meta["metrics"]["val_physical_top1"] <= 1.0
     assert meta["training"]["width_weight"] == 10.0
-    evaluated = subprocess.run(
-        command + ["evaluate", "--model", str(out), "--data", str(small_dataset),
-                   "--physical", "1", "--samples", "4"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    evaluated = run_cli(
+        "evaluate", "--model", out, "--data", small_dataset, "--physical", "1", "--samples", "4"
+    )
     assert evaluated.returncode == 0, evaluated.stderr
     assert "Top-1" in evaluated.stdout and "physical: accuracy" in evaluated.stdout
     assert "width error" in evaluated.stdout and "physical Top-1" in evaluated.stdout
     picture = tmp_path / "show.png"
-    shown = subprocess.run(
-        command + ["show", "--planner", "ggcnn2", "--model", str(out), "--objects", "primitives",
-                   "--image-size", "64", "--out", str(picture)],
-        capture_output=True, text=True, timeout=300,
+    shown = run_cli(
+        "show", "--planner", "ggcnn2", "--model", out, "--objects", "primitives",
+        "--image-size", "64", "--out", picture,
     )  # fmt: skip
     assert shown.returncode == 0, shown.stderr
     assert picture.stat().st_size > 1000
     bad = tmp_path / "bad.pt"
     bad.write_text("not a checkpoint")
-    run = subprocess.run(
-        command + ["run", "--planner", "mlgsl", "--model", str(bad), "--protocol", "ci",
-                   "--out", str(tmp_path / "run")],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    run = run_cli(
+        "run", "--planner", "mlgsl", "--model", bad, "--protocol", "ci", "--out", tmp_path / "run"
+    )
     assert run.returncode == 2 and "bad.pt" in run.stderr
     assert run.stderr.count("\n") == 1 and not (tmp_path / "run" / "trials.csv").exists()
 
