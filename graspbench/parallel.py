@@ -163,6 +163,72 @@ def unit_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
+class Worker:
+    """The state of a parallel job in one worker process: built once, called per item.
+
+    A subclass builds what its items need (a simulator, a planner) in ``__init__`` from
+    picklable arguments, does one unit of work in ``__call__`` and releases what it holds in
+    :meth:`close`. :func:`map_workers` runs one per worker process (or one in this process
+    for a single local worker, or one per Ray actor).
+    """
+
+    def __call__(self, item: Any) -> Any:
+        """Do the work of one item and return its result."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release what the worker holds (nothing by default)."""
+
+
+_PROCESS_WORKERS: list[Worker] = []
+"""The :class:`Worker` of each job running in this process, innermost last (a job run in
+this process may run another one inside, as an experiment runs a protocol)."""
+
+
+def _start_worker(worker_class: type[Worker], args: tuple) -> None:
+    _PROCESS_WORKERS.append(worker_class(*args))
+
+
+def _run_item(item: Any) -> Any:
+    return _PROCESS_WORKERS[-1](item)
+
+
+def _stop_worker() -> None:
+    if _PROCESS_WORKERS:
+        _PROCESS_WORKERS.pop().close()
+
+
+def map_workers(
+    worker_class: type[Worker],
+    args: tuple,
+    items: Iterable[Any],
+    workers: int | Executor,
+    files: Mapping[str, Path] | None = None,
+    env_vars: Mapping[str, str] | None = None,
+) -> Iterator[Any]:
+    """Yield ``worker(item)`` for every item, in order, one ``worker_class(*args)`` a process.
+
+    Args:
+        worker_class: The job's :class:`Worker`.
+        args: Its constructor's arguments (picklable; for Ray, paths in them must be those
+            of a :func:`shipment`).
+        items: Work items, in the order their results are wanted.
+        workers: An :class:`Executor`, or a number of local worker processes.
+        files: Ray only: name -> local file or folder to upload for the workers.
+        env_vars: Ray only: environment variables of the workers.
+    """
+    return ordered_map(
+        _start_worker,
+        (worker_class, args),
+        _run_item,
+        items,
+        workers,
+        finalizer=_stop_worker,
+        files=files,
+        env_vars=env_vars,
+    )
+
+
 def _pool_init(initializer: Callable[..., None], initargs: tuple) -> None:
     # Ctrl-C is the driver's to handle: it stops the pool with what was written intact.
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -34,7 +34,7 @@ from graspbench.dataset.storage import (
     shard_name,
 )
 from graspbench.outputs import replaced_on_success, write_text_atomically
-from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
+from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objectsets import object_set
@@ -229,17 +229,39 @@ def rebuild(env, scene: dict) -> tuple[dict, dict]:
 
 # --- worker side --------------------------------------------------------------------------
 
-_WORKER: dict = {}
 
+class LabellingWorker(Worker):
+    """Builds, observes and labels images of a dataset: one environment per worker process.
 
-def _init_worker(options: dict) -> None:
-    spec = DatasetOptions(**options)
-    _WORKER["options"] = spec
-    _WORKER["env"] = make_env(spec)
+    Args:
+        options: The dataset's options (``asdict(DatasetOptions)``).
+    """
 
+    def __init__(self, options: dict) -> None:
+        self.options = DatasetOptions(**options)
+        self.env = make_env(self.options)
 
-def _close_worker() -> None:
-    _WORKER["env"].close()
+    def __call__(self, index: int) -> dict:
+        """Build, observe and label image ``index``.
+
+        Returns:
+            The image's arrays and records (see :mod:`graspbench.dataset.storage`), plus
+            its wall-clock ``timing`` (s), which is not stored with the arrays.
+
+        Raises:
+            DatasetError: Whatever went wrong, with the image's index and seed to replay it.
+        """
+        seed = image_seed(self.options.seed, index)
+        try:
+            return _label(self.env, self.options, index, seed)
+        except Exception as exc:
+            raise DatasetError(
+                f"image {index} (seed {seed}) failed: {type(exc).__name__}: {exc}"
+            ) from None
+
+    def close(self) -> None:
+        """Close the environment."""
+        self.env.close()
 
 
 def _reset(env, options: DatasetOptions, index: int, seed: int):
@@ -259,28 +281,7 @@ def _reset(env, options: DatasetOptions, index: int, seed: int):
     raise AssertionError("unreachable")
 
 
-def label_image(index: int) -> dict:
-    """Build, observe and label image ``index`` in this worker.
-
-    Returns:
-        The image's arrays and records (see :mod:`graspbench.dataset.storage`), plus its
-        wall-clock ``timing`` (s), which is not stored with the arrays.
-
-    Raises:
-        DatasetError: Whatever went wrong, with the image's index and seed to replay it.
-    """
-    options: DatasetOptions = _WORKER["options"]
-    seed = image_seed(options.seed, index)
-    try:
-        return _label(options, index, seed)
-    except Exception as exc:
-        raise DatasetError(
-            f"image {index} (seed {seed}) failed: {type(exc).__name__}: {exc}"
-        ) from None
-
-
-def _label(options: DatasetOptions, index: int, seed: int) -> dict:
-    env = _WORKER["env"]
+def _label(env, options: DatasetOptions, index: int, seed: int) -> dict:
     start = time.perf_counter()
     obs, info, seed = _reset(env, options, index, seed)
     reset_s = time.perf_counter() - start
@@ -298,7 +299,7 @@ def _label(options: DatasetOptions, index: int, seed: int) -> dict:
     ).reshape(-1, 4)
     scene = {
         "seed": seed,
-        "reset_options": reset_options(options, index, _WORKER["env"].specs),
+        "reset_options": reset_options(options, index, env.specs),
         "objects": info["objects"],
         "removed": info["removed"],
     }
@@ -456,13 +457,11 @@ def generate_dataset(
     seconds_before = float(manifest.get("seconds", 0.0))
     labels_now = attempts_now = 0
     ship = shipment(executor, options.objects, None)
-    results = ordered_map(
-        _init_worker,
+    results = map_workers(
+        LabellingWorker,
         ({**asdict(options), "objects": ship.objects},),
-        label_image,
         todo,
         executor,
-        _close_worker,
         files=ship.files,
         env_vars=ship.env_vars,
     )

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
 from graspbench.errors import GraspbenchError
-from graspbench.parallel import Executor, ordered_map, shipment
+from graspbench.parallel import Executor, Worker, map_workers, shipment
 from graspbench.protocols.metrics import wilson_interval
 from graspbench.protocols.runner import Unit, protocol_env, units_of
 from graspbench.protocols.spec import Protocol
@@ -64,51 +64,56 @@ class TrialCeiling:
     solvable: bool
 
 
-_WORKER: dict = {}
+class CeilingWorker(Worker):
+    """Rebuilds trial scenes of a protocol and executes candidate grasps in them.
 
+    Args:
+        protocol: The protocol's fields (``Protocol.as_dict()``).
+        candidates: Candidate grasps executed per trial scene.
+    """
 
-def _init_worker(protocol: dict, candidates: int) -> None:
-    spec = Protocol(**protocol)
-    _WORKER["protocol"] = spec
-    _WORKER["candidates"] = candidates
-    _WORKER["env"] = protocol_env(spec, observation_keys=("depth", "segmentation"))
+    def __init__(self, protocol: dict, candidates: int) -> None:
+        self.protocol = Protocol(**protocol)
+        self.candidates = candidates
+        self.env = protocol_env(self.protocol, observation_keys=("depth", "segmentation"))
 
+    def __call__(self, unit: Unit) -> TrialCeiling:
+        """How many candidates win the trial's scene.
 
-def _close_worker() -> None:
-    _WORKER["env"].close()
+        Raises:
+            CeilingError: Whatever went wrong, with the trial's index and seed.
+        """
+        try:
+            return self._measure(unit)
+        except Exception as exc:
+            raise CeilingError(
+                f"trial {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
+            ) from None
 
+    def _measure(self, unit: Unit) -> TrialCeiling:
+        env, n = self.env, self.candidates
+        obs, _ = env.reset(seed=unit.seed, options={"object": unit.object})
+        config = LabelConfig(attempts=n, max_labels=n, confirm=True)
+        seeds = np.random.SeedSequence([self.protocol.seed, unit.index, CANDIDATE_STREAM])
+        grasps = draw_candidates(obs["depth"], env.camera, np.random.default_rng(seeds), config)
+        labeller = Labeller.for_observation(env, obs)
+        try:
+            labels, stats = labeller.label(grasps, config)
+        finally:
+            labeller.release()
+        return TrialCeiling(
+            trial=unit.index,
+            seed=unit.seed,
+            object=unit.object or "",
+            candidates=stats.attempts,
+            screened=stats.screened,
+            successes=len(labels),
+            solvable=bool(labels),
+        )
 
-def _trial(unit: Unit) -> TrialCeiling:
-    try:
-        return _measure(unit)
-    except Exception as exc:
-        raise CeilingError(
-            f"trial {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
-        ) from None
-
-
-def _measure(unit: Unit) -> TrialCeiling:
-    protocol: Protocol = _WORKER["protocol"]
-    env = _WORKER["env"]
-    n = _WORKER["candidates"]
-    obs, _ = env.reset(seed=unit.seed, options={"object": unit.object})
-    config = LabelConfig(attempts=n, max_labels=n, confirm=True)
-    seeds = np.random.SeedSequence([protocol.seed, unit.index, CANDIDATE_STREAM])
-    grasps = draw_candidates(obs["depth"], env.camera, np.random.default_rng(seeds), config)
-    labeller = Labeller.for_observation(env, obs)
-    try:
-        labels, stats = labeller.label(grasps, config)
-    finally:
-        labeller.release()
-    return TrialCeiling(
-        trial=unit.index,
-        seed=unit.seed,
-        object=unit.object or "",
-        candidates=stats.attempts,
-        screened=stats.screened,
-        successes=len(labels),
-        solvable=bool(labels),
-    )
+    def close(self) -> None:
+        """Close the environment."""
+        self.env.close()
 
 
 def measure_ceiling(
@@ -144,13 +149,11 @@ def measure_ceiling(
     units = units_of(protocol)
     executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
     ship = shipment(executor, protocol.objects, None)
-    results = ordered_map(
-        _init_worker,
+    results = map_workers(
+        CeilingWorker,
         ({**protocol.as_dict(), "objects": ship.objects}, candidates),
-        _trial,
         units,
         executor,
-        finalizer=_close_worker,
         files=ship.files,
         env_vars=ship.env_vars,
     )

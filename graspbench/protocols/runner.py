@@ -23,7 +23,7 @@ from graspbench.determinism import describe_difference, platform_fingerprint
 from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 from graspbench.outputs import replaced_on_success
-from graspbench.parallel import Executor, ordered_map, shipment, unit_seed
+from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
 from graspbench.planners import Observation, load_planner
 from graspbench.planners.check import check_planner, synthetic_observation
 from graspbench.protocols.progress import Progress
@@ -100,8 +100,6 @@ def units_of(protocol: Protocol) -> list[Unit]:
 
 # --- worker side --------------------------------------------------------------------------
 
-_WORKER: dict = {}
-
 
 def protocol_env(protocol: Protocol, **options):
     """The environment a protocol's trials are played in (``options``: more env arguments)."""
@@ -118,84 +116,95 @@ def protocol_env(protocol: Protocol, **options):
     )
 
 
-def _init_worker(protocol: dict, planner_name: str, planner_options: dict | None = None) -> None:
-    """Build the environment and the planner once per worker process."""
-    spec = Protocol(**protocol)
-    _WORKER["protocol"] = spec
-    _WORKER["planner_name"] = planner_name
-    _WORKER["planner"] = load_planner(planner_name, planner_options)
-    _WORKER["env"] = protocol_env(spec)
+class ProtocolWorker(Worker):
+    """Plays units of a protocol: one environment and one planner per worker process.
 
-
-def run_unit(unit: Unit) -> list[dict]:
-    """Play one unit in this worker and return its rows.
-
-    Raises:
-        RunError: Whatever went wrong, with the unit's index and seed to replay it.
+    Args:
+        protocol: The protocol's fields (``Protocol.as_dict()``).
+        planner_name: Planner name or ``package.module:ClassName``.
+        planner_options: Keyword arguments of the planner.
     """
-    try:
-        return _play(unit)
-    except Exception as exc:
-        raise RunError(
-            f"trial/round {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
-        ) from None
 
+    def __init__(
+        self, protocol: dict, planner_name: str, planner_options: dict | None = None
+    ) -> None:
+        self.protocol = Protocol(**protocol)
+        self.planner_name = planner_name
+        self.planner = load_planner(planner_name, planner_options)
+        self.env = protocol_env(self.protocol)
 
-def _play(unit: Unit) -> list[dict]:
-    protocol: Protocol = _WORKER["protocol"]
-    env = _WORKER["env"]
-    planner = _WORKER["planner"]
-    rng = np.random.default_rng(np.random.SeedSequence([protocol.seed, unit.index, PLANNER_STREAM]))
-    options = {"object": unit.object} if unit.object else None
-    obs, info = env.reset(seed=unit.seed, options=options)
-    scene_objects = len(info["objects"])
-    rows: list[dict] = []
-    done = False
-    while not done:
-        observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
-        start = time.perf_counter()
-        grasps = planner.plan(observation, rng)
-        plan_ms = 1000.0 * (time.perf_counter() - start)
-        grasp = _first_grasp(grasps, _WORKER["planner_name"], info["intrinsics"])
-        action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
-        obs, reward, terminated, truncated, info = env.step(action)
-        done = terminated or truncated or protocol.kind == "isolated"
-        end = ""
-        if done and protocol.kind == "isolated":
-            end = "success" if reward else "failure"
-        elif done:
-            end = "cleared" if terminated else "failure_limit"
-        rows.append(
-            {
-                "protocol": protocol.name,
-                "objects": protocol.objects,
-                "planner": _WORKER["planner_name"],
-                "seed": unit.seed,
-                "round": unit.index,
-                "attempt": len(rows),
-                "object": unit.object or info["object"] or info["target"] or "",
-                "target": info["target"] or "",
-                "success": int(reward > 0),
-                "collision": int(info["collision"]),
-                "no_depth": int(info["no_depth"]),
-                "plan_ms": plan_ms,
-                "u": grasp.u,
-                "v": grasp.v,
-                "angle": grasp.angle,
-                "width_px": grasp.width,
-                "x_m": info["x"],
-                "y_m": info["y"],
-                "z_m": info["z"],
-                "yaw": info["yaw"],
-                "opening_m": info["opening"],
-                "lift_height_m": info["lift_height"],
-                "steps": info["steps"],
-                "scene_objects": scene_objects,
-                "objects_left": len(info["objects"]),
-                "end": end,
-            }
+    def __call__(self, unit: Unit) -> list[dict]:
+        """Play one unit and return its rows.
+
+        Raises:
+            RunError: Whatever went wrong, with the unit's index and seed to replay it.
+        """
+        try:
+            return self._play(unit)
+        except Exception as exc:
+            raise RunError(
+                f"trial/round {unit.index} (seed {unit.seed}) failed: {type(exc).__name__}: {exc}"
+            ) from None
+
+    def _play(self, unit: Unit) -> list[dict]:
+        protocol, env, planner = self.protocol, self.env, self.planner
+        rng = np.random.default_rng(
+            np.random.SeedSequence([protocol.seed, unit.index, PLANNER_STREAM])
         )
-    return rows
+        options = {"object": unit.object} if unit.object else None
+        obs, info = env.reset(seed=unit.seed, options=options)
+        scene_objects = len(info["objects"])
+        rows: list[dict] = []
+        done = False
+        while not done:
+            observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+            start = time.perf_counter()
+            grasps = planner.plan(observation, rng)
+            plan_ms = 1000.0 * (time.perf_counter() - start)
+            grasp = _first_grasp(grasps, self.planner_name, info["intrinsics"])
+            action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+            obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated or protocol.kind == "isolated"
+            end = ""
+            if done and protocol.kind == "isolated":
+                end = "success" if reward else "failure"
+            elif done:
+                end = "cleared" if terminated else "failure_limit"
+            rows.append(
+                {
+                    "protocol": protocol.name,
+                    "objects": protocol.objects,
+                    "planner": self.planner_name,
+                    "seed": unit.seed,
+                    "round": unit.index,
+                    "attempt": len(rows),
+                    "object": unit.object or info["object"] or info["target"] or "",
+                    "target": info["target"] or "",
+                    "success": int(reward > 0),
+                    "collision": int(info["collision"]),
+                    "no_depth": int(info["no_depth"]),
+                    "plan_ms": plan_ms,
+                    "u": grasp.u,
+                    "v": grasp.v,
+                    "angle": grasp.angle,
+                    "width_px": grasp.width,
+                    "x_m": info["x"],
+                    "y_m": info["y"],
+                    "z_m": info["z"],
+                    "yaw": info["yaw"],
+                    "opening_m": info["opening"],
+                    "lift_height_m": info["lift_height"],
+                    "steps": info["steps"],
+                    "scene_objects": scene_objects,
+                    "objects_left": len(info["objects"]),
+                    "end": end,
+                }
+            )
+        return rows
+
+    def close(self) -> None:
+        """Close the environment."""
+        self.env.close()
 
 
 def _first_grasp(grasps, name: str, intrinsics: dict) -> Grasp:
@@ -366,13 +375,11 @@ def _results(
 ):
     """Rows of each unit, in index order, from the executor's workers (or this process)."""
     ship = shipment(executor, protocol.objects, planner_options)
-    return ordered_map(
-        _init_worker,
+    return map_workers(
+        ProtocolWorker,
         ({**protocol.as_dict(), "objects": ship.objects}, planner, ship.options),
-        run_unit,
         todo,
         executor,
-        finalizer=lambda: _WORKER["env"].close(),
         files=ship.files,
         env_vars=ship.env_vars,
     )
