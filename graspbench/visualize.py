@@ -126,15 +126,16 @@ def compose(
         draw_grasps(big(quality_panel(depth, quality)), grasps[:1], scale),
         draw_grasps(big(depth_panel(depth)), grasps, scale),
     ]
-    columns = []
-    for name, panel in zip(names, panels, strict=True):
-        column = [_caption(size[0], name), panel]
-        below = (
-            colour_bar(size[0], float(quality.max()))
-            if quality is not None and panel is panels[1]
-            else np.full((COLOUR_BAR_PX + CAPTION_PX, size[0], 3), 255, np.uint8)
-        )
-        columns.append(np.concatenate([*column, below], axis=0))
+    blank = np.full((COLOUR_BAR_PX + CAPTION_PX, size[0], 3), 255, np.uint8)
+    below = [
+        blank,
+        colour_bar(size[0], float(quality.max())) if quality is not None else blank,
+        blank,
+    ]
+    columns = [
+        np.concatenate([_caption(size[0], name), panel, under], axis=0)
+        for name, panel, under in zip(names, panels, below, strict=True)
+    ]
     gap = np.full((columns[0].shape[0], PANEL_GAP_PX, 3), 255, np.uint8)
     row = np.concatenate([columns[0], gap, columns[1], gap, columns[2]], axis=1)
     header = [_caption(row.shape[1], title, HEADER_PX)]

@@ -200,3 +200,11 @@ def test_cli_overrides_of_the_wrong_kind_are_refused_before_anything_runs(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not out.exists()
+
+
+def test_a_data_root_without_protocols_is_one_line(tmp_path, monkeypatch, run_cli):
+    monkeypatch.setenv("GRASPBENCH_DATA", str(tmp_path / "nowhere"))
+    result = run_cli("run", "--planner", "random", "--protocol", "ci", "--out", tmp_path / "r")
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and "no protocols folder at" in lines[0]
+    assert not (tmp_path / "r").exists()

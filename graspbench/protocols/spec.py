@@ -103,6 +103,11 @@ def load_protocol(name_or_path: str) -> Protocol:
     path = Path(name_or_path)
     if path.suffix != ".toml":
         path = protocols_root() / f"{name_or_path}.toml"
+        if not protocols_root().is_dir():
+            raise ProtocolError(
+                f"no protocols folder at {protocols_root()} (set GRASPBENCH_DATA to a folder "
+                "holding protocols/, objects/ and models/, or unset it)"
+            )
         if not path.is_file():
             raise ProtocolError(
                 f"unknown protocol '{name_or_path}': valid protocols are "
