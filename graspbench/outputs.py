@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,3 +31,53 @@ def write_text_atomically(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a scratch file (see :func:`replaced_on_success`)."""
     with replaced_on_success(path) as partial:
         partial.write_text(text)
+
+
+def prepare_folder(
+    out: Path,
+    *,
+    marker: str,
+    owned: Sequence[str],
+    what: str,
+    resume: bool,
+    overwrite: bool,
+    error: Callable[[str], Exception],
+) -> bool:
+    """Create an output folder, or reopen one for ``--resume`` or ``--overwrite``.
+
+    The one policy of every command that writes a folder (runs, ceilings, datasets): a
+    folder already holding ``marker`` is refused unless one of the flags says what to do;
+    ``overwrite`` deletes the files the command owns (``owned``, names or glob patterns)
+    and nothing else.
+
+    Args:
+        out: The folder.
+        marker: The file whose presence means the folder holds ``what``.
+        owned: The command's files in it, deleted by ``overwrite``.
+        what: What the folder holds, for messages ("run", "dataset", "ceiling").
+        resume: Continue what the folder holds.
+        overwrite: Replace what the folder holds.
+        error: Builds the exception raised for a refused folder (the command's own type).
+
+    Returns:
+        True when there is something to resume (``resume`` and the marker exists).
+
+    Raises:
+        The ``error`` type: ``out`` is a file, or it holds ``what`` and neither flag is given.
+    """
+    if resume and overwrite:
+        raise error("--resume and --overwrite exclude each other")
+    if out.exists() and not out.is_dir():
+        raise error(f"{out} is a file, not a {what} folder")
+    present = (out / marker).exists()
+    if present and not (resume or overwrite):
+        raise error(
+            f"{out} already holds a {what}: pass --resume to continue it or --overwrite to "
+            "replace it"
+        )
+    if overwrite and out.is_dir():
+        for pattern in owned:
+            for path in out.glob(pattern):
+                path.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    return resume and present

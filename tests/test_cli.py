@@ -100,3 +100,33 @@ def test_a_signal_while_workers_start_stops_the_pool_with_no_worker_left(monkeyp
     with pytest.raises(KeyboardInterrupt):
         list(ordered_map(int, (), abs, [-1, -2, -3], 2))
     assert multiprocessing.active_children() == []
+
+
+def test_options_come_from_the_settings_dataclasses_and_their_docstrings():
+    import argparse
+    from pathlib import Path
+
+    from graspbench.cli.dataset import DATASET_FIELDS
+    from graspbench.cli.fields import add_fields, field_docs, from_args
+    from graspbench.cli.train import TRAIN_FIELDS, TRAIN_FLAGS
+    from graspbench.dataset.generate import DatasetOptions
+    from graspbench.learning.config import TrainArgs
+
+    docs = field_docs(TrainArgs)
+    assert docs["epochs"] == "Passes over the training images."
+    assert docs["width_weight"].endswith("leaves the width error almost unweighted.")
+    parser = argparse.ArgumentParser()
+    add_fields(parser, TrainArgs, TRAIN_FIELDS, TRAIN_FLAGS, TrainArgs(Path("."), Path(".")))
+    plain = from_args(TrainArgs, parser.parse_args(["--data", "d", "--out", "m.pt"]), TRAIN_FIELDS)
+    assert plain == TrainArgs(data=Path("d"), out=Path("m.pt"))
+    changed = parser.parse_args(
+        ["--data", "d", "--out", "m.pt", "--no-augment", "--physical-val", "3", "--lr", "0.01"]
+    )
+    args = from_args(TrainArgs, changed, TRAIN_FIELDS)
+    assert (args.augment, args.physical_val_images, args.lr) == (False, 3, 0.01)
+    assert "Passes over the training images (default: 20)" in parser.format_help()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--data", "d", "--out", "m.pt", "--epochs", "0"])
+    dataset = argparse.ArgumentParser()
+    add_fields(dataset, DatasetOptions, DATASET_FIELDS)
+    assert from_args(DatasetOptions, dataset.parse_args([]), DATASET_FIELDS) == DatasetOptions()

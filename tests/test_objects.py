@@ -6,9 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspbench.sim.build_objects import generate_mesh, recipe_rng, visual_obj_text
-from graspbench.sim.meshes import antipodal_fraction
-from graspbench.sim.objectcheck import check_object
+from graspbench.assets.build import generate_mesh, recipe_rng, visual_obj_text
+from graspbench.assets.check import check_object
+from graspbench.assets.meshes import antipodal_fraction
+from graspbench.assets.recipes import ADVERSARIAL, HOUSEHOLD
 from graspbench.sim.objects import ObjectLoadError, ObjectSpec
 from graspbench.sim.objectsets import (
     SHIPPED_SETS,
@@ -16,7 +17,6 @@ from graspbench.sim.objectsets import (
     object_set,
     objects_root,
 )
-from graspbench.sim.recipes import ADVERSARIAL, HOUSEHOLD
 from graspbench.sim.scenes import build_scene
 from graspbench.sim.world import World
 
@@ -303,7 +303,7 @@ def test_urdf_with_primitive_geometry_is_checked(tmp_path):
 def test_a_thin_bar_stored_diagonally_still_fits_the_gripper(tmp_path):
     import trimesh
 
-    from graspbench.sim.meshes import write_obj
+    from graspbench.assets.meshes import write_obj
 
     bar = trimesh.creation.box((0.22, 0.015, 0.015))
     bar.apply_transform(trimesh.transformations.rotation_matrix(0.955, (1, -1, 0)))
@@ -412,7 +412,7 @@ def test_concurrent_first_uses_share_one_cached_decomposition(tmp_path):
 
 
 def test_stored_antipodal_fractions_match_a_recomputation():
-    from graspbench.sim.meshes import load_mesh
+    from graspbench.assets.meshes import load_mesh
 
     for set_name in ("household", "adversarial"):
         spec = object_set(set_name)[3]
@@ -423,7 +423,7 @@ def test_stored_antipodal_fractions_match_a_recomputation():
 def test_oracle_without_candidates_reports_no_grasp():
     import trimesh
 
-    from graspbench.sim.objectcheck import oracle_candidates
+    from graspbench.assets.check import oracle_candidates
 
     # A sphere's horizontal squeezes all exceed a zero-width cone once friction is zero
     # and the opening is far smaller than the ball: no candidate, and no crash.

@@ -328,6 +328,21 @@ def test_ceiling_counts_trials_some_grasp_wins_for_any_worker_count(tiny, tmp_pa
     assert int(rows["all"]["solvable"]) == sum(r.solvable for r in one)
 
 
+def test_ceiling_refuses_a_full_folder_and_resumes_a_cut_one(tiny, tmp_path):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    whole = measure_ceiling(protocol, tmp_path, candidates=6, progress=False)
+    expected = {n: (tmp_path / n).read_text() for n in ("per_trial.csv", "per_object.csv")}
+    with pytest.raises(CeilingError, match="--resume"):
+        measure_ceiling(protocol, tmp_path, candidates=6, progress=False)
+    with pytest.raises(CeilingError, match="another protocol"):
+        measure_ceiling(protocol, tmp_path, candidates=7, progress=False, resume=True)
+    lines = expected["per_trial.csv"].splitlines(keepends=True)
+    (tmp_path / "per_trial.csv").write_text("".join(lines[:3]))  # cut after two trials
+    assert measure_ceiling(protocol, tmp_path, candidates=6, progress=False, resume=True) == whole
+    for name, text in expected.items():
+        assert (tmp_path / name).read_text() == text
+
+
 def test_ceiling_of_a_clutter_protocol_is_a_clear_error(tiny, tmp_path):
     with pytest.raises(CeilingError, match="isolated protocols only"):
         measure_ceiling(load_protocol(str(tiny / "tiny_clutter.toml")), tmp_path, progress=False)

@@ -19,6 +19,7 @@ from graspbench.cli import (
     evaluate,
     experiment,
     objects,
+    replay,
     report,
     run,
     show,
@@ -39,6 +40,7 @@ COMMANDS = (
     train,
     evaluate,
     show,
+    replay,
     objects,
 )
 """The subcommand modules, in the order ``graspbench --help`` lists them."""

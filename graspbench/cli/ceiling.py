@@ -7,6 +7,7 @@ from pathlib import Path
 
 from graspbench.cli.options import (
     DEFAULT_RUNS,
+    add_resume_overwrite,
     add_workers,
     positive,
     safe_name,
@@ -22,7 +23,9 @@ def _ceiling(args: argparse.Namespace) -> int:
         objects=args.objects, trials_per_object=args.trials, seed=args.seed
     )
     out = args.out or Path(DEFAULT_RUNS) / f"{safe_name(protocol.name)}-ceiling"
-    records = measure_ceiling(protocol, out, args.candidates, args.workers)
+    records = measure_ceiling(
+        protocol, out, args.candidates, args.workers, resume=args.resume, overwrite=args.overwrite
+    )
     solvable = sum(r.solvable for r in records)
     print((out / "per_object.csv").read_text(), end="")
     print(
@@ -52,4 +55,5 @@ def register(commands) -> None:
     ceiling.add_argument(
         "--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/<protocol>-ceiling)"
     )
+    add_resume_overwrite(ceiling, "ceiling")
     ceiling.set_defaults(handler=_ceiling)

@@ -6,38 +6,41 @@ import argparse
 import sys
 from pathlib import Path
 
+from graspbench.cli.fields import Flag, add_fields, from_args
 from graspbench.cli.options import (
     add_executor_arguments,
     add_resume_overwrite,
     add_workers,
     executor_of,
     fraction,
-    positive,
 )
 from graspbench.dataset.storage import DatasetError
+
+DATASET_FIELDS = (
+    "scenes",
+    "images",
+    "objects",
+    "seed",
+    "image_size",
+    "max_labels",
+    "attempts",
+    "uniform_fraction",
+    "recipe_fraction",
+    "min_objects",
+    "max_objects",
+    "depth_format",
+    "shard_size",
+    "noise",
+    "confirm",
+)
+"""The ``DatasetOptions`` fields that ``graspbench dataset`` exposes, in the order of its help."""
 
 
 def _dataset_generate(args: argparse.Namespace) -> int:
     from graspbench.dataset.generate import DatasetOptions, generate_dataset
     from graspbench.dataset.storage import info_lines, load_dataset
 
-    options = DatasetOptions(
-        scenes=args.scenes,
-        images=args.images,
-        objects=args.objects,
-        seed=args.seed,
-        image_size=args.image_size,
-        noise=not args.no_noise,
-        max_labels=args.max_labels,
-        attempts=args.attempts,
-        uniform_fraction=args.uniform_fraction,
-        min_objects=args.min_objects,
-        max_objects=args.max_objects,
-        depth_format=args.depth_format,
-        shard_size=args.shard_size,
-        confirm=args.confirm,
-        recipe_fraction=args.recipe_fraction,
-    )
+    options = from_args(DatasetOptions, args, DATASET_FIELDS)
     try:
         generate_dataset(
             options,
@@ -80,10 +83,9 @@ def _dataset(args: argparse.Namespace) -> int:
 
 def register(commands) -> None:
     """Add this command's parser to the ``graspbench`` subcommands."""
-    from graspbench.dataset.generate import DEFAULT_SHARD_SIZE, SCENE_TYPES, DatasetOptions
+    from graspbench.dataset.generate import SCENE_TYPES, DatasetOptions
     from graspbench.dataset.storage import DEPTH_FORMATS
 
-    defaults = DatasetOptions()
     dataset = commands.add_parser(
         "dataset",
         help="generate depth images with physically labelled grasps, or describe a dataset",
@@ -92,87 +94,19 @@ def register(commands) -> None:
     )
     dataset.add_argument("action", nargs="?", choices=("info",), help="describe DIR instead")
     dataset.add_argument("dir", nargs="?", type=Path, metavar="DIR", help="dataset folder (info)")
-    dataset.add_argument(
-        "--scenes",
-        choices=tuple(SCENE_TYPES),
-        default=defaults.scenes,
-        help="one object per image, or a pile of objects (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--images", type=positive(1), default=defaults.images, help="images (default: %(default)s)"
-    )
-    dataset.add_argument(
-        "--objects",
-        default=defaults.objects,
-        metavar="SET|DIR",
-        help="object set or folder (default: %(default)s, disjoint from the benchmark sets)",
-    )
-    dataset.add_argument(
-        "--seed", type=positive(0), default=defaults.seed, help="base seed (default: 0)"
-    )
+    flags = {
+        "scenes": Flag(choices=tuple(SCENE_TYPES)),
+        "objects": Flag(metavar="SET|DIR"),
+        "seed": Flag(minimum=0),
+        "image_size": Flag(minimum=8),
+        "uniform_fraction": Flag(type=fraction),
+        "recipe_fraction": Flag(type=fraction),
+        "depth_format": Flag(choices=DEPTH_FORMATS),
+        "noise": Flag(help="Store noise-free depth images"),
+    }
+    add_fields(dataset, DatasetOptions, DATASET_FIELDS, flags)
     add_workers(dataset)
     add_executor_arguments(dataset)
-    dataset.add_argument("--out", type=Path, help="dataset folder to write")
-    dataset.add_argument(
-        "--image-size",
-        type=positive(8),
-        default=defaults.image_size,
-        help="square depth image side in pixels (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--max-labels",
-        type=positive(1),
-        default=defaults.max_labels,
-        help="stop labelling an image after this many successes (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--attempts",
-        type=positive(1),
-        default=defaults.attempts,
-        help="candidates tried per image at most (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--uniform-fraction",
-        type=fraction,
-        default=defaults.uniform_fraction,
-        help="share of candidates drawn uniformly over the image (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--recipe-fraction",
-        type=fraction,
-        default=defaults.recipe_fraction,
-        help="isolated scenes: share of images whose object is drawn family first from the "
-        "set's recipe objects, the rest uniformly (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--min-objects",
-        type=positive(1),
-        default=defaults.min_objects,
-        help="clutter: fewest objects per scene (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--max-objects",
-        type=positive(1),
-        default=defaults.max_objects,
-        help="clutter: most objects per scene (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--depth-format",
-        choices=DEPTH_FORMATS,
-        default=defaults.depth_format,
-        help="stored depth: float16 metres or uint16 millimetres (default: %(default)s)",
-    )
-    dataset.add_argument(
-        "--shard-size",
-        type=positive(1),
-        default=DEFAULT_SHARD_SIZE,
-        help="images per shard file (default: %(default)s)",
-    )
-    dataset.add_argument("--no-noise", action="store_true", help="store noise-free depth images")
-    dataset.add_argument(
-        "--confirm",
-        action="store_true",
-        help="keep only labels that also succeed under the full benchmark execution (~3x slower)",
-    )
+    dataset.add_argument("--out", type=Path, help="Dataset folder to write")
     add_resume_overwrite(dataset, "dataset")
     dataset.set_defaults(handler=_dataset)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from graspbench.cli.fields import Flag, add_fields, from_args
 from graspbench.cli.options import (
     add_workers,
     names,
@@ -12,6 +13,19 @@ from graspbench.cli.options import (
 )
 from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
 from graspbench.learning.config import INITS
+
+SETTINGS_FIELDS = ("runs", "epochs", "physical_images", "scale_images", "init", "overwrite")
+"""The ``ExperimentSettings`` fields declared from the dataclass; the others need a rule
+(the first of ``--seeds``, the protocol that depends on the experiment)."""
+SETTINGS_FLAGS = {
+    "physical_images": Flag(minimum=0),
+    "init": Flag(
+        choices=INITS,
+        help="labels, sam, clutter: weight initialisation of every run; other than the "
+        "default, run folders and rows say it; init uses each",
+    ),
+    "overwrite": Flag(help="Retrain runs and rerun protocol cells made with other settings"),
+}
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -32,19 +46,16 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ExperimentError(
             f"experiment {args.name} needs --data DIR (the dataset its runs train on)"
         )
-    settings = ExperimentSettings(
+    settings = from_args(
+        ExperimentSettings,
+        args,
+        SETTINGS_FIELDS,
         data=args.data or Path("."),
-        runs=args.runs,
-        epochs=args.epochs,
         seed=seeds[0],
         workers=args.workers,
-        physical_images=args.physical_images,
-        scale_images=args.scale_images,
         protocol=args.sim_protocol
         or ("clutter-paper" if args.name == "clutter" else "isolated-paper"),
         objects=args.sim_objects,
-        overwrite=args.overwrite,
-        init=args.init,
     )
     command = "graspbench " + " ".join(args.argv)
     rows, table = EXPERIMENTS[args.name](args, settings, seeds, command)
@@ -145,18 +156,6 @@ def register(commands) -> None:
         "--table", type=Path, help="table to write (default: the experiment's file in results/)"
     )
     experiment.add_argument(
-        "--runs",
-        type=Path,
-        default=defaults.runs,
-        help="folder of the cached training runs, shared by the experiments (default: %(default)s)",
-    )
-    experiment.add_argument(
-        "--epochs",
-        type=positive(1),
-        default=defaults.epochs,
-        help="training epochs of every run (default: %(default)s)",
-    )
-    experiment.add_argument(
         "--seeds",
         default=str(defaults.seed),
         help="comma-separated seeds; labels, sam and clutter repeat every run with each "
@@ -167,19 +166,6 @@ def register(commands) -> None:
         default=defaults.workers,
         what="runs trained at once, one process and thread each; protocol workers of the "
         "planner table",
-    )
-    experiment.add_argument(
-        "--physical-images",
-        type=positive(0),
-        default=defaults.physical_images,
-        help="validation images with 100 executed uniform grasps each, for accuracy and "
-        "recall (default: %(default)s)",
-    )
-    experiment.add_argument(
-        "--scale-images",
-        type=positive(1),
-        default=defaults.scale_images,
-        help="validation images that choose each run's width scale (default: %(default)s)",
     )
     experiment.add_argument(
         "--sim-protocol",
@@ -213,16 +199,5 @@ def register(commands) -> None:
         default=",".join(PROTOCOL_CELLS),
         help="planners: comma-separated protocols, NAME or NAME:OBJECTS (default: %(default)s)",
     )
-    experiment.add_argument(
-        "--init",
-        choices=INITS,
-        default=defaults.init,
-        help="labels, sam, clutter: weight initialisation of every run; other than the "
-        "default, run folders and rows say it; init uses each (default: %(default)s)",
-    )
-    experiment.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="retrain runs and rerun protocol cells made with other settings",
-    )
+    add_fields(experiment, ExperimentSettings, SETTINGS_FIELDS, SETTINGS_FLAGS, defaults)
     experiment.set_defaults(handler=_experiment)

@@ -5,14 +5,24 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from graspbench.cli.options import positive
+
 
 def _report(args: argparse.Namespace) -> int:
-    from graspbench.protocols.compare import markdown_report
+    from graspbench.protocols.compare import grid_report, markdown_report
 
     table = markdown_report(args.runs)
+    if args.grid:
+        table += "".join(grid_report(run, *args.grid) for run in args.runs)
     print(table, end="")
     if args.out:
         args.out.write_text(table)
+    if args.gallery:
+        from graspbench.replay import gallery
+
+        for run in args.runs:
+            for sheet in gallery(run, args.gallery, args.gallery_count, args.gallery_successes):
+                print(f"gallery written to {sheet}")
     return 0
 
 
@@ -21,4 +31,27 @@ def register(commands) -> None:
     report = commands.add_parser("report", help="compare runs in a markdown table")
     report.add_argument("runs", nargs="+", type=Path, metavar="DIR", help="run folders")
     report.add_argument("--out", type=Path, help="also write the table to this file")
+    report.add_argument(
+        "--grid",
+        nargs=2,
+        metavar=("ROW", "COLUMN"),
+        help="also a success table per cell of two manifest columns of the runs' object set "
+        "(an EGAD import: difficulty complexity)",
+    )
+    report.add_argument(
+        "--gallery",
+        type=Path,
+        metavar="DIR",
+        help="also a contact sheet per run of its first failures of each kind (collided, "
+        "repeated, dropped, lifted nothing), each at the moment of closing",
+    )
+    report.add_argument(
+        "--gallery-count",
+        type=positive(1),
+        default=3,
+        help="stills per kind (default: %(default)s)",
+    )
+    report.add_argument(
+        "--gallery-successes", action="store_true", help="also a sheet of the first successes"
+    )
     report.set_defaults(handler=_report)

@@ -5,37 +5,47 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from graspbench.cli.options import (
-    positive,
-)
+from graspbench.cli.fields import Flag, add_fields, from_args
 from graspbench.learning.config import ARCHITECTURES, INITS, LOSSES, SAM_PLACEMENTS, TrainArgs
+
+TRAIN_FIELDS = (
+    "arch",
+    "loss",
+    "data",
+    "labels_per_image",
+    "epochs",
+    "seed",
+    "out",
+    "sam",
+    "batch_size",
+    "lr",
+    "images",
+    "val_images",
+    "init",
+    "augment",
+    "threads",
+    "physical_val_images",
+    "angle_weight",
+    "width_weight",
+)
+"""The ``TrainArgs`` fields that ``graspbench train`` exposes, in the order of its help."""
+TRAIN_FLAGS = {
+    "arch": Flag(choices=ARCHITECTURES),
+    "loss": Flag(choices=LOSSES),
+    "data": Flag(required=True),
+    "out": Flag(required=True),
+    "seed": Flag(minimum=0),
+    "sam": Flag(choices=SAM_PLACEMENTS),
+    "init": Flag(choices=INITS),
+    "augment": Flag(help="No random rotation and zoom"),
+    "physical_val_images": Flag(name="--physical-val", minimum=0, metavar="N"),
+}
 
 
 def _train(args: argparse.Namespace) -> int:
     from graspbench.learning.train import log_path, train
 
-    result = train(
-        TrainArgs(
-            data=args.data,
-            out=args.out,
-            arch=args.arch,
-            loss=args.loss,
-            labels_per_image=args.labels_per_image,
-            epochs=args.epochs,
-            seed=args.seed,
-            sam=args.sam,
-            init=args.init,
-            batch_size=args.batch_size,
-            lr=args.lr,
-            images=args.images,
-            val_images=args.val_images,
-            augment=not args.no_augment,
-            threads=args.threads,
-            angle_weight=args.angle_weight,
-            width_weight=args.width_weight,
-            physical_val_images=args.physical_val,
-        )
-    )
+    result = train(from_args(TrainArgs, args, TRAIN_FIELDS))
     meta = result.meta
     metrics = meta["metrics"]
     physical = metrics["val_physical_top1"]
@@ -56,79 +66,7 @@ def _train(args: argparse.Namespace) -> int:
 
 def register(commands) -> None:
     """Add this command's parser to the ``graspbench`` subcommands."""
-    defaults = TrainArgs(data=Path("."), out=Path("."))
     train = commands.add_parser("train", help="train a grasp network on a dataset")
-    train.add_argument(
-        "--arch",
-        choices=ARCHITECTURES,
-        default=defaults.arch,
-        help="network (default: %(default)s, the paper's FCN)",
-    )
-    train.add_argument(
-        "--loss", choices=LOSSES, default=defaults.loss, help="training loss (default: %(default)s)"
-    )
-    train.add_argument("--data", type=Path, required=True, help="dataset folder")
-    train.add_argument(
-        "--labels-per-image",
-        type=positive(1),
-        default=defaults.labels_per_image,
-        help="K labels per training image, chosen once (default: %(default)s)",
-    )
-    train.add_argument(
-        "--epochs", type=positive(1), default=20, help="epochs (default: %(default)s)"
-    )
-    train.add_argument(
-        "--seed",
-        type=positive(0),
-        default=defaults.seed,
-        help="seed of initialisation, shuffling, label choice (default: 0)",
-    )
-    train.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
-    train.add_argument(
-        "--sam",
-        choices=SAM_PLACEMENTS,
-        default=defaults.sam,
-        help="FCN: SAM blocks on these layers (default: %(default)s)",
-    )
-    train.add_argument(
-        "--batch-size",
-        type=positive(1),
-        default=defaults.batch_size,
-        help="images per step (default: %(default)s)",
-    )
-    train.add_argument(
-        "--lr", type=float, default=defaults.lr, help="Adam learning rate (default: %(default)s)"
-    )
-    train.add_argument(
-        "--images", type=positive(1), help="train on only the first N training images"
-    )
-    train.add_argument(
-        "--val-images",
-        type=positive(1),
-        help="validate on at most N images per epoch (default: all)",
-    )
-    train.add_argument(
-        "--init",
-        choices=INITS,
-        default=defaults.init,
-        help="weight initialisation: PyTorch's defaults or He normal for the ReLU layers "
-        "(default: %(default)s)",
-    )
-    train.add_argument("--no-augment", action="store_true", help="no random rotation and zoom")
-    train.add_argument("--threads", type=positive(1), help="torch CPU threads")
-    train.add_argument(
-        "--physical-val",
-        type=positive(0),
-        default=0,
-        metavar="N",
-        help="after each epoch execute the best grasp of N validation images and keep the "
-        "checkpoint by that success rate instead of Top-1 (default: 0, off)",
-    )
-    for term in ("angle", "width"):
-        train.add_argument(
-            f"--{term}-weight",
-            type=float,
-            default=getattr(defaults, f"{term}_weight"),
-            help=f"factor on the loss's {term} term (default: %(default)s, the paper's)",
-        )
+    defaults = TrainArgs(data=Path("."), out=Path("."))
+    add_fields(train, TrainArgs, TRAIN_FIELDS, TRAIN_FLAGS, defaults)
     train.set_defaults(handler=_train)

@@ -33,7 +33,7 @@ from graspbench.dataset.storage import (
     encode_depth,
     shard_name,
 )
-from graspbench.outputs import replaced_on_success, write_text_atomically
+from graspbench.outputs import prepare_folder, replaced_on_success, write_text_atomically
 from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
@@ -48,8 +48,8 @@ COUNT_STREAM = 2
 """Spawn key of the generator that draws a clutter scene's object count."""
 OBJECT_STREAM = 3
 """Spawn key of the generator that draws an isolated image's object (``recipe_fraction``)."""
-RECIPE_SOURCE_PREFIX = "graspbench.sim.recipes:"
-"""How a manifest's ``source`` names a recipe object: ``graspbench.sim.recipes:FAMILY seed=...``."""
+RECIPE_SOURCE_PREFIX = "graspbench.assets.recipes:"
+"""How a manifest's ``source`` names a recipe object: ``<prefix>FAMILY seed=...``."""
 DEFAULT_SHARD_SIZE = 100
 """Images per shard file."""
 SCENE_RETRIES = 3
@@ -61,10 +61,10 @@ class DatasetOptions:
     """Everything that determines a dataset's arrays.
 
     Attributes:
-        scenes: ``isolated`` (one object) or ``clutter`` (a pile of ``min_objects`` to
-            ``max_objects`` objects; only collision-free grasps are labels).
+        scenes: Scene kind: ``isolated`` (one object) or ``clutter`` (a pile of
+            ``min_objects`` to ``max_objects`` objects; only collision-free grasps are labels).
         images: Number of images.
-        objects: Object set (``train`` by default: objects the benchmark sets do not hold).
+        objects: Object set or folder (``train``: objects no benchmark set holds).
         seed: Base seed; image ``i`` is built from (seed, i).
         image_size: Square camera side (px).
         noise: Apply the benchmark's depth noise to the stored images and the grasps.
@@ -73,7 +73,7 @@ class DatasetOptions:
         uniform_fraction: Share of candidates drawn uniformly instead of by the sampler.
         min_objects: Fewest objects dropped into a clutter scene.
         max_objects: Most objects dropped into a clutter scene.
-        depth_format: ``float16`` metres or ``uint16_mm`` millimetres.
+        depth_format: Stored depth: ``float16`` metres or ``uint16_mm`` millimetres.
         shard_size: Images per shard file.
         confirm: Keep only labels that also succeed under the benchmark's full execution.
         recipe_fraction: Isolated scenes: share of the images whose object is drawn family
@@ -340,19 +340,15 @@ def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: 
             does not match the stored options.
     """
     manifest_path = out / MANIFEST
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"{out} is a file, not a dataset folder")
-    if manifest_path.exists() and not (resume or overwrite):
-        raise DatasetError(
-            f"{out} already holds a dataset: pass --resume to continue it or --overwrite "
-            "to replace it"
-        )
-    if overwrite and out.exists():
-        for path in out.glob("shard-*.npz"):
-            path.unlink()
-        manifest_path.unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    if resume and manifest_path.exists():
+    if prepare_folder(
+        out,
+        marker=MANIFEST,
+        owned=("shard-*.npz", MANIFEST),
+        what="dataset",
+        resume=resume,
+        overwrite=overwrite,
+        error=DatasetError,
+    ):
         try:
             manifest = json.loads(manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:

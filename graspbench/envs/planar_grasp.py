@@ -96,6 +96,9 @@ class PlanarGraspEnv(gym.Env):
         gui: Show the PyBullet GUI (needs a display).
         execution: Speeds and step budgets of grasp execution.
         settle_steps: Settling budget when a scene is built (steps of 1/240 s).
+        object_scale: (low, high): each object of a scene is scaled by a factor uniform
+            in this range, relative to its set's scale, its mass unchanged (VGN's
+            per-object scaling); None: no scaling.
 
     ## Info
 
@@ -124,6 +127,7 @@ class PlanarGraspEnv(gym.Env):
         gui: bool = False,
         execution: ExecutionConfig | None = None,
         settle_steps: int = DEFAULT_SETTLE_STEPS,
+        object_scale: tuple[float, float] | None = None,
     ) -> None:
         if scene not in SCENE_KINDS:
             raise ValueError(f"unknown scene '{scene}': valid scenes are {', '.join(SCENE_KINDS)}")
@@ -152,6 +156,9 @@ class PlanarGraspEnv(gym.Env):
         self.observation_keys = tuple(observation_keys)
         self.execution = execution or ExecutionConfig()
         self.settle_steps = settle_steps
+        if object_scale is not None and not 0 < object_scale[0] <= object_scale[1]:
+            raise ValueError(f"object_scale must be (low, high), 0 < low <= high: {object_scale}")
+        self.object_scale = object_scale
 
         h, w = self.camera.intrinsics.height, self.camera.intrinsics.width
         all_spaces: dict[str, spaces.Space] = {
@@ -189,6 +196,13 @@ class PlanarGraspEnv(gym.Env):
         return self._gripper
 
     @property
+    def depth(self) -> np.ndarray:
+        """The depth image of the last observation (metres, noise included)."""
+        if self._depth is None:
+            raise RuntimeError("call reset() first")
+        return self._depth
+
+    @property
     def segmentation(self) -> np.ndarray:
         """Object index + 1 per pixel of the last observation (0: table or nothing)."""
         if self._image is None:
@@ -222,6 +236,7 @@ class PlanarGraspEnv(gym.Env):
             self.np_random,
             settle_steps=self.settle_steps,
             object_name=options.get("object"),
+            scale_range=self.object_scale,
         )
         self._last_grasp = None
         self._consecutive_failures = 0

@@ -127,14 +127,14 @@ class ExperimentSettings:
 
     Attributes:
         data: Dataset folder (training and validation images).
-        runs: Folder of the run folders (shared by all experiment tables).
+        runs: Folder of the cached training runs, shared by the experiment tables.
         epochs: Training epochs of every run (the paper: 50; sized here for a 2-core CPU).
         seed: Seeds every run's training, label choice and physical draws.
         workers: Runs trained at the same time, one process and one torch thread each.
-        physical_images: Validation images on which 100 uniform grasps are executed for
+        physical_images: Validation images with 100 executed uniform grasps each, for
             accuracy and recall.
         scale_images: Validation images whose best grasp is executed at each width scale
-            to choose the run's scale (the shipped planners' rule).
+            to choose the run's width scale (the shipped planners' rule).
         protocol: Protocol of the simulated evaluation (name or TOML path).
         objects: Object set of that protocol (None: the protocol's own).
         overwrite: Retrain runs whose folder holds a run with other settings.

@@ -26,7 +26,15 @@ from graspbench.experiments.grid import (
 from graspbench.protocols.tables import SUMMARY_COLUMNS
 
 PLANNERS_TABLE = Path("results/planners.csv")
-PROTOCOL_CELLS = ("isolated", "isolated:adversarial", "clutter", "pile", "packed")
+PROTOCOL_CELLS = (
+    "isolated",
+    "isolated:adversarial",
+    "clutter",
+    "pile",
+    "packed",
+    "vgn-pile",
+    "vgn-packed",
+)
 """Default protocols of the table; ``NAME:OBJECTS`` runs protocol NAME on another set."""
 PLANNER_COLUMNS = ("planner", "model", "loss", "labels_per_image", "epochs", "width_scale")
 COLUMNS = (*PLANNER_COLUMNS, *(c for c in SUMMARY_COLUMNS if c != "planner"))

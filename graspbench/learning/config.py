@@ -37,18 +37,19 @@ class TrainArgs:
     Attributes:
         data: Dataset folder.
         out: Checkpoint path; the epoch log goes beside it as ``<stem>.csv``.
-        arch: ``fcn`` (the paper's network) or ``ggcnn2``.
-        loss: ``mlgsl``, ``imgmse``, ``pixmse`` or ``mlgsl_log``.
+        arch: Network: ``fcn`` (the paper's) or ``ggcnn2``.
+        loss: Training loss.
         labels_per_image: K labels per training image, chosen once (None: all).
         epochs: Passes over the training images.
         seed: Seeds initialisation, shuffling, the K-label choice and augmentation.
-        sam: SAM block placement of the FCN.
-        init: Weight initialisation, one of :data:`INITS`.
+        sam: FCN: SAM blocks on these layers (the paper's ablation).
+        init: Weight initialisation: PyTorch's layer defaults or He normal for the ReLU
+            layers.
         batch_size: Images per step.
         lr: Adam learning rate.
         images: Train on only the first this many training images.
         val_fraction: Share of the dataset (its last images) used for validation.
-        val_images: Validate on at most this many of them each epoch (None: all).
+        val_images: Validate on at most this many validation images each epoch (None: all).
         augment: Apply the random rotation and zoom.
         threads: Torch CPU threads (None: torch's default).
         physical_val_images: After each epoch, also execute the best grasp of this many

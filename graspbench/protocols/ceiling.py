@@ -9,13 +9,15 @@ the protocol from above, up to the candidates' coverage (more candidates can onl
 it). Success here is the benchmark's: the object is lifted, whether or not the descent
 touched the table.
 
-Results go to ``per_trial.csv`` (one row per trial, written as it finishes) and
-``per_object.csv``, with Wilson 95 % intervals. No torch: this is protocol code.
+Results go to ``per_trial.csv`` (one row per trial, written as it finishes, so an
+interrupted measurement resumes with ``resume``), ``per_object.csv`` with Wilson 95 %
+intervals, and ``config.json``. No torch: this is protocol code.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -23,16 +25,22 @@ import numpy as np
 from tqdm import tqdm
 
 from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
+from graspbench.determinism import platform_fingerprint
 from graspbench.errors import GraspbenchError
+from graspbench.outputs import prepare_folder, replaced_on_success, write_text_atomically
 from graspbench.parallel import Executor, Worker, map_workers, shipment
 from graspbench.protocols.metrics import wilson_interval
 from graspbench.protocols.runner import Unit, protocol_env, units_of
 from graspbench.protocols.spec import Protocol
+from graspbench.provenance import package_versions
 
 DEFAULT_CANDIDATES = 96
 """Candidate grasps executed per trial scene."""
 CANDIDATE_STREAM = 3
 """Stream of the candidates' generator, apart from the runner's planner stream."""
+PER_TRIAL = "per_trial.csv"
+PER_OBJECT = "per_object.csv"
+CONFIG = "config.json"
 TRIAL_COLUMNS = ("trial", "seed", "object", "candidates", "screened", "successes", "solvable")
 OBJECT_COLUMNS = ("object", "trials", "solvable", "solvable_rate", "ci_low", "ci_high")
 
@@ -122,21 +130,26 @@ def measure_ceiling(
     candidates: int = DEFAULT_CANDIDATES,
     workers: int | Executor = 1,
     progress: bool = True,
+    resume: bool = False,
+    overwrite: bool = False,
 ) -> list[TrialCeiling]:
     """Measure the ceiling of an isolated protocol and write its tables to ``out``.
 
     Args:
         protocol: An isolated protocol (its objects, trials, image size, noise and seed).
-        out: Output folder (created; its ceiling tables are replaced).
+        out: Output folder; one that holds a ceiling needs ``resume`` or ``overwrite``.
         candidates: Candidate grasps executed per trial scene.
         workers: Worker processes, or an executor.
         progress: Show a progress bar.
+        resume: Continue a ceiling in ``out``, skipping its finished trials.
+        overwrite: Replace a ceiling in ``out``.
 
     Returns:
         One record per trial, in trial order.
 
     Raises:
-        CeilingError: The protocol is not isolated, or ``candidates`` is below 1.
+        CeilingError: The protocol is not isolated, ``candidates`` is below 1, or ``out``
+            holds a ceiling that neither flag allows (or of another protocol, to resume).
     """
     if protocol.kind != "isolated":
         raise CeilingError(
@@ -145,8 +158,15 @@ def measure_ceiling(
         )
     if candidates < 1:
         raise CeilingError(f"candidates must be at least 1, got {candidates}")
-    out.mkdir(parents=True, exist_ok=True)
-    units = units_of(protocol)
+    config = {
+        "protocol": protocol.as_dict(),
+        "candidates": candidates,
+        "versions": package_versions(),
+        "platform": platform_fingerprint(),
+    }
+    records = _resumed(out, config, resume, overwrite)
+    done = {r.trial for r in records}
+    units = [u for u in units_of(protocol) if u.index not in done]
     executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
     ship = shipment(executor, protocol.objects, None)
     results = map_workers(
@@ -159,23 +179,66 @@ def measure_ceiling(
     )
     if progress:
         results = tqdm(results, total=len(units), desc=f"ceiling {protocol.name}", unit="trial")
-    records: list[TrialCeiling] = []
-    with open(out / "per_trial.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-        writer.writeheader()
+    with open(out / PER_TRIAL, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS, lineterminator="\n")
         for record in results:
             writer.writerow({**asdict(record), "solvable": int(record.solvable)})
             handle.flush()
             records.append(record)
-    write_per_object(records, out / "per_object.csv")
+    records.sort(key=lambda r: r.trial)
+    write_per_object(records, out / PER_OBJECT)
     return records
+
+
+def _resumed(out: Path, config: dict, resume: bool, overwrite: bool) -> list[TrialCeiling]:
+    """Open the output folder (see ``outputs.prepare_folder``); the trials already measured.
+
+    A fresh or overwritten folder gets a header-only ``per_trial.csv`` and ``config.json``.
+    """
+    per_trial = out / PER_TRIAL
+    resuming = prepare_folder(
+        out,
+        marker=PER_TRIAL,
+        owned=(PER_TRIAL, PER_OBJECT, CONFIG),
+        what="ceiling",
+        resume=resume,
+        overwrite=overwrite,
+        error=CeilingError,
+    )
+    if not resuming:
+        with open(per_trial, "w", newline="") as handle:
+            csv.DictWriter(handle, TRIAL_COLUMNS, lineterminator="\n").writeheader()
+        write_text_atomically(out / CONFIG, json.dumps(config, indent=2) + "\n")
+        return []
+    stored = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else {}
+    if (stored.get("protocol"), stored.get("candidates")) != (
+        config["protocol"],
+        config["candidates"],
+    ):
+        raise CeilingError(f"{out} holds a ceiling of another protocol or candidate count")
+    if stored.get("platform", {}).get("key") != config["platform"]["key"]:
+        raise CeilingError(f"{out} holds a ceiling measured on another platform: use --overwrite")
+    with open(per_trial, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return [
+        TrialCeiling(
+            trial=int(r["trial"]),
+            seed=int(r["seed"]),
+            object=r["object"],
+            candidates=int(r["candidates"]),
+            screened=int(r["screened"]),
+            successes=int(r["successes"]),
+            solvable=r["solvable"] == "1",
+        )
+        for r in rows
+    ]
 
 
 def write_per_object(records: list[TrialCeiling], path: Path) -> None:
     """Solvable trials per object, and over all (object ``all``), with Wilson intervals."""
     names = sorted({r.object for r in records})
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=OBJECT_COLUMNS)
+    with replaced_on_success(path) as partial, open(partial, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=OBJECT_COLUMNS, lineterminator="\n")
         writer.writeheader()
         for name in [*names, "all"]:
             rows = [r for r in records if name in ("all", r.object)]

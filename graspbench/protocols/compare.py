@@ -32,6 +32,7 @@ from graspbench.protocols.tables import (
     CONFIG,
     TRIALS,
     failure_causes,
+    grid_table,
     plural,
     read_trials,
     summarise,
@@ -129,6 +130,27 @@ def load_summary(folder: Path) -> dict:
     if not (folder / TRIALS).is_file():
         raise ReportError(f"{folder}: no {TRIALS} here (not a graspbench run folder)")
     return summarise(read_trials(folder))
+
+
+def grid_report(folder: Path, row_key: str, column_key: str) -> str:
+    """A run's success per cell of two manifest columns of its object set, as markdown.
+
+    Raises:
+        ReportError: If the run's object set has no manifest, or no object with both
+            columns.
+    """
+    from graspbench.sim.objectsets import MANIFEST, SHIPPED_SETS, manifest_extras, objects_root
+
+    rows = read_trials(folder) if (folder / TRIALS).is_file() else []
+    objects = str((_config_of(folder).get("protocol") or {}).get("objects", ""))
+    manifest = (objects_root() / objects if objects in SHIPPED_SETS else Path(objects)) / MANIFEST
+    if not rows or not objects or not manifest.is_file():
+        raise ReportError(f"{folder}: no run with an object set that has a {MANIFEST}")
+    try:
+        table = grid_table(rows, manifest_extras(manifest), row_key, column_key)
+    except ValueError as exc:
+        raise ReportError(f"{folder}: {exc} in {manifest}") from None
+    return f"\n{folder}: successes/attempts by {row_key} x {column_key}\n\n{table}"
 
 
 def _config_of(folder: Path) -> dict:

@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import numpy as np
 from graspbench.determinism import describe_difference, platform_fingerprint
 from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
-from graspbench.outputs import replaced_on_success
+from graspbench.outputs import prepare_folder, replaced_on_success
 from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
 from graspbench.planners import Observation, load_planner
 from graspbench.planners.check import check_planner, synthetic_observation
@@ -30,7 +31,7 @@ from graspbench.protocols.progress import Progress
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
 from graspbench.provenance import package_versions
-from graspbench.sim.objectsets import object_set
+from graspbench.sim.objectsets import object_set, object_set_digest
 
 COLUMNS = (
     "protocol",
@@ -112,6 +113,7 @@ def protocol_env(protocol: Protocol, **options):
         image_size=protocol.image_size,
         noise=protocol.noise,
         max_consecutive_failures=protocol.max_consecutive_failures,
+        object_scale=protocol.object_scale(),
         **options,
     )
 
@@ -147,64 +149,89 @@ class ProtocolWorker(Worker):
             ) from None
 
     def _play(self, unit: Unit) -> list[dict]:
-        protocol, env, planner = self.protocol, self.env, self.planner
-        rng = np.random.default_rng(
-            np.random.SeedSequence([protocol.seed, unit.index, PLANNER_STREAM])
-        )
-        options = {"object": unit.object} if unit.object else None
-        obs, info = env.reset(seed=unit.seed, options=options)
-        scene_objects = len(info["objects"])
-        rows: list[dict] = []
-        done = False
-        while not done:
-            observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
-            start = time.perf_counter()
-            grasps = planner.plan(observation, rng)
-            plan_ms = 1000.0 * (time.perf_counter() - start)
-            grasp = _first_grasp(grasps, self.planner_name, info["intrinsics"])
-            action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
-            obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated or protocol.kind == "isolated"
-            end = ""
-            if done and protocol.kind == "isolated":
-                end = "success" if reward else "failure"
-            elif done:
-                end = "cleared" if terminated else "failure_limit"
-            rows.append(
-                {
-                    "protocol": protocol.name,
-                    "objects": protocol.objects,
-                    "planner": self.planner_name,
-                    "seed": unit.seed,
-                    "round": unit.index,
-                    "attempt": len(rows),
-                    "object": unit.object or info["object"] or info["target"] or "",
-                    "target": info["target"] or "",
-                    "success": int(reward > 0),
-                    "collision": int(info["collision"]),
-                    "no_depth": int(info["no_depth"]),
-                    "plan_ms": plan_ms,
-                    "u": grasp.u,
-                    "v": grasp.v,
-                    "angle": grasp.angle,
-                    "width_px": grasp.width,
-                    "x_m": info["x"],
-                    "y_m": info["y"],
-                    "z_m": info["z"],
-                    "yaw": info["yaw"],
-                    "opening_m": info["opening"],
-                    "lift_height_m": info["lift_height"],
-                    "steps": info["steps"],
-                    "scene_objects": scene_objects,
-                    "objects_left": len(info["objects"]),
-                    "end": end,
-                }
-            )
-        return rows
+        return play_unit(self.env, self.planner, self.planner_name, self.protocol, unit)
 
     def close(self) -> None:
         """Close the environment."""
         self.env.close()
+
+
+def play_unit(
+    env,
+    planner,
+    planner_name: str,
+    protocol: Protocol,
+    unit: Unit,
+    before_step: Callable[[int, Grasp], None] | None = None,
+    stop_after: int | None = None,
+) -> list[dict]:
+    """Play one unit of a protocol in ``env`` with ``planner``; its ``trials.csv`` rows.
+
+    Args:
+        env: The protocol's environment (``protocol_env``).
+        planner: The planner (its generator is derived from the protocol seed and unit).
+        planner_name: Its name, as the rows record it.
+        protocol: The protocol.
+        unit: The trial or round.
+        before_step: Called with (attempt index, grasp) before each attempt is executed
+            (a replay renders with it).
+        stop_after: End the unit after this many attempts (a replay of one attempt).
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([protocol.seed, unit.index, PLANNER_STREAM]))
+    options = {"object": unit.object} if unit.object else None
+    obs, info = env.reset(seed=unit.seed, options=options)
+    scene_objects = len(info["objects"])
+    rows: list[dict] = []
+    done = False
+    while not done:
+        observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+        start = time.perf_counter()
+        grasps = planner.plan(observation, rng)
+        plan_ms = 1000.0 * (time.perf_counter() - start)
+        grasp = _first_grasp(grasps, planner_name, info["intrinsics"])
+        if before_step is not None:
+            before_step(len(rows), grasp)
+        action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated or protocol.kind == "isolated"
+        end = ""
+        if done and protocol.kind == "isolated":
+            end = "success" if reward else "failure"
+        elif done:
+            end = "cleared" if terminated else "failure_limit"
+        rows.append(
+            {
+                "protocol": protocol.name,
+                "objects": protocol.objects,
+                "planner": planner_name,
+                "seed": unit.seed,
+                "round": unit.index,
+                "attempt": len(rows),
+                "object": unit.object or info["object"] or info["target"] or "",
+                "target": info["target"] or "",
+                "success": int(reward > 0),
+                "collision": int(info["collision"]),
+                "no_depth": int(info["no_depth"]),
+                "plan_ms": plan_ms,
+                "u": grasp.u,
+                "v": grasp.v,
+                "angle": grasp.angle,
+                "width_px": grasp.width,
+                "x_m": info["x"],
+                "y_m": info["y"],
+                "z_m": info["z"],
+                "yaw": info["yaw"],
+                "opening_m": info["opening"],
+                "lift_height_m": info["lift_height"],
+                "steps": info["steps"],
+                "scene_objects": scene_objects,
+                "objects_left": len(info["objects"]),
+                "end": end,
+            }
+        )
+        if stop_after is not None and len(rows) >= stop_after:
+            break
+    return rows
 
 
 def _first_grasp(grasps, name: str, intrinsics: dict) -> Grasp:
@@ -219,16 +246,18 @@ def _first_grasp(grasps, name: str, intrinsics: dict) -> Grasp:
 # --- driver side --------------------------------------------------------------------------
 
 
-def _format(value) -> str:
+def format_value(value) -> str:
+    """A ``trials.csv`` cell: floats with FLOAT_DIGITS decimals, the rest as text."""
     if isinstance(value, float | np.floating):
         return "nan" if math.isnan(value) else f"{float(value):.{FLOAT_DIGITS}f}"
     return str(value)
 
 
 def config_of(protocol: Protocol, planner: str, planner_options: dict | None = None) -> dict:
-    """What ``config.json`` records: the resolved protocol, planner (options) and versions."""
+    """What ``config.json`` records: protocol, planner, options, objects, versions, platform."""
     return {
         "protocol": protocol.as_dict(),
+        "objects_digest": object_set_digest(protocol.objects),
         "planner": planner,
         "planner_options": planner_options or {},
         "versions": package_versions(),
@@ -257,21 +286,19 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             does not match the stored configuration.
     """
     trials = out / TRIALS
-    if out.exists() and not out.is_dir():
-        raise RunError(f"{out} is a file, not an output folder")
-    if trials.exists() and not _has_rows(trials):
+    if trials.is_file() and not _has_rows(trials):
         trials.unlink()  # a run that failed before its first row left only a header
-    if trials.exists() and not (resume or overwrite):
-        raise RunError(
-            f"{out} already holds a run's tables: pass --resume to continue it or "
-            "--overwrite to replace it"
-        )
-    if overwrite and out.exists():
-        for name in (TRIALS, SUMMARY, PER_OBJECT, CONFIG):
-            (out / name).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
+    resuming = prepare_folder(
+        out,
+        marker=TRIALS,
+        owned=(TRIALS, SUMMARY, PER_OBJECT, CONFIG),
+        what="run's tables",
+        resume=resume,
+        overwrite=overwrite,
+        error=RunError,
+    )
     done: set[int] = set()
-    if resume and trials.exists():
+    if resuming:
         stored = json.loads((out / CONFIG).read_text()) if (out / CONFIG).exists() else {}
         if (
             stored.get("protocol") != config["protocol"]
@@ -354,7 +381,7 @@ def run_protocol(
             enabled=progress,
         )
         for rows in _results(protocol, planner, todo, executor, planner_options):
-            writer.writerows({k: _format(v) for k, v in row.items()} for row in rows)
+            writer.writerows({k: format_value(v) for k, v in row.items()} for row in rows)
             handle.flush()
             clutter = protocol.kind != "isolated"
             bar.update(

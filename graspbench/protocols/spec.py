@@ -47,6 +47,10 @@ class Protocol:
         image_size: Camera image side (px).
         noise: Depth noise on.
         seed: Base seed; every trial or round is built from (seed, index) alone.
+        scale_min: Each scene object is scaled by a factor uniform in
+            [scale_min, scale_max], relative to its set's manifest scale (VGN's per-object
+            scaling); 1 and 1 scale nothing.
+        scale_max: See ``scale_min``.
     """
 
     name: str
@@ -60,10 +64,21 @@ class Protocol:
     image_size: int = 128
     noise: bool = True
     seed: int = 0
+    scale_min: float = 1.0
+    scale_max: float = 1.0
 
     def as_dict(self) -> dict:
-        """Plain form, e.g. for ``config.json``."""
-        return asdict(self)
+        """Plain form, e.g. for ``config.json`` (without the scale range when it is 1-1)."""
+        fields_ = asdict(self)
+        if self.object_scale() is None:
+            del fields_["scale_min"], fields_["scale_max"]
+        return fields_
+
+    def object_scale(self) -> tuple[float, float] | None:
+        """The per-object scale range (low, high), or None when it scales nothing."""
+        if self.scale_min == 1.0 and self.scale_max == 1.0:
+            return None
+        return self.scale_min, self.scale_max
 
     def with_overrides(self, **overrides) -> Protocol:
         """A copy with the non-None overrides applied and validated.
@@ -127,7 +142,9 @@ def load_protocol(name_or_path: str) -> Protocol:
     if missing:
         raise ProtocolError(f"{path}: missing keys {', '.join(missing)}")
     for key, value in data.items():
-        expected = {"str": str, "int": int, "bool": bool}[str(known[key].type)]
+        expected = {"str": str, "int": int, "bool": bool, "float": float}[str(known[key].type)]
+        if expected is float and type(value) is int:
+            value = data[key] = float(value)
         if type(value) is not expected:
             raise ProtocolError(
                 f"{path}: '{key}' must be {known[key].type}, got {type(value).__name__}"
@@ -152,6 +169,8 @@ def _validated(protocol: Protocol, where: str) -> Protocol:
         problems.append("image_size must be at least 2")
     if protocol.seed < 0:
         problems.append("seed must not be negative")
+    if not 0 < protocol.scale_min <= protocol.scale_max:
+        problems.append("scale_min and scale_max must satisfy 0 < scale_min <= scale_max")
     if problems:
         raise ProtocolError(f"{where}: {'; '.join(problems)}")
     return protocol

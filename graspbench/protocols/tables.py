@@ -139,6 +139,48 @@ def per_object(rows: list[dict]) -> list[dict]:
     return table
 
 
+def grid_table(
+    rows: list[dict], cells: dict[str, dict[str, str]], row_key: str, column_key: str
+) -> str:
+    """Success per cell of a two-way object grid (EGAD's difficulty x complexity) as markdown.
+
+    Args:
+        rows: A run's ``trials.csv`` rows.
+        cells: Per object name, its manifest's extra columns (``manifest_extras``).
+        row_key: The column that names a grid row (``difficulty``).
+        column_key: The column that names a grid column (``complexity``).
+
+    Each cell reads ``successes/attempts``; the margins pool their row or column.
+    """
+    tally: dict[tuple[str, str], list[int]] = {}
+    for row in rows:
+        cell = cells.get(row["object"], {})
+        if row_key in cell and column_key in cell:
+            for key in (
+                (cell[row_key], cell[column_key]),
+                (cell[row_key], "all"),
+                ("all", cell[column_key]),
+                ("all", "all"),
+            ):
+                tally.setdefault(key, []).append(int(row["success"]))
+    if not tally:
+        raise ValueError(f"no trial's object has both '{row_key}' and '{column_key}'")
+    grid_rows = sorted({r for r, _ in tally} - {"all"}) + ["all"]
+    grid_columns = sorted({c for _, c in tally} - {"all"}) + ["all"]
+
+    def text(key: tuple[str, str]) -> str:
+        mine = tally.get(key)
+        return f"{sum(mine)}/{len(mine)}" if mine else "-"
+
+    lines = [
+        f"| {row_key} \\ {column_key} | " + " | ".join(grid_columns) + " |",
+        "| --- |" + " --- |" * len(grid_columns),
+    ]
+    for r in grid_rows:
+        lines.append(f"| {r} | " + " | ".join(text((r, c)) for c in grid_columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _write(path: Path, columns, rows) -> None:
     with replaced_on_success(path) as partial, open(partial, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")

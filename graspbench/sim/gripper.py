@@ -64,6 +64,8 @@ class Gripper:
 
     def __init__(self, client: BulletClient) -> None:
         self._p = client
+        self.closing = False
+        """True from ``start_closing`` until the fingers are next held open."""
         path = resources.files("graspbench.sim") / "assets" / _URDF
         self.body_id = client.loadURDF(
             str(path), PARK_POSITION_M, (0.0, 0.0, 0.0, 1.0), useFixedBase=False
@@ -134,6 +136,7 @@ class Gripper:
 
     def hold_opening(self, opening: float) -> None:
         """Servo both fingers to a total opening (m), clipped to [0, MAX_OPENING_M]."""
+        self.closing = False
         half = float(np.clip(opening, 0.0, MAX_OPENING_M)) / 2
         self._p.setJointMotorControlArray(
             self.body_id,
@@ -145,6 +148,7 @@ class Gripper:
 
     def start_closing(self) -> None:
         """Drive both fingers inwards at CLOSING_SPEED_M_S, each under CLOSING_FORCE_N."""
+        self.closing = True
         self._p.setJointMotorControlArray(
             self.body_id,
             self.finger_joints,

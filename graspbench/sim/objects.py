@@ -6,7 +6,7 @@ Sizes are in metres, masses in kilograms, positions in the world frame.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pybullet
@@ -92,9 +92,36 @@ class ObjectSpec:
             return min(2 * radius, height)
         return min(self.extents) if self.extents else None
 
+    def scaled(self, factor: float) -> ObjectSpec:
+        """The same object scaled uniformly by ``factor``, its mass unchanged.
+
+        The mass is kept, as PyBullet's ``globalScaling`` keeps a URDF's: VGN's scenes scale
+        their objects that way. Primitives scale their sizes; files their ``scale``.
+        """
+        if factor == 1.0:
+            return self
+        return replace(
+            self,
+            size=tuple(s * factor for s in self.size),
+            mass=self.resolved_mass() if self.shape in ("box", "cylinder") else self.mass,
+            scale=self.scale * factor if self.shape in ("mesh", "urdf") else self.scale,
+            extents=vector_scaled(self.extents, factor),
+            min_width=None if self.min_width is None else self.min_width * factor,
+        )
+
     def resolved_mass(self) -> float:
         """Mass (kg): the given one, or the volume times DEFAULT_DENSITY_KG_M3."""
         return self.mass if self.mass is not None else self.volume() * DEFAULT_DENSITY_KG_M3
+
+
+def vector_scaled(
+    vector: tuple[float, float, float] | None, factor: float
+) -> tuple[float, float, float] | None:
+    """A 3-vector times ``factor`` (None stays None)."""
+    if vector is None:
+        return None
+    x, y, z = vector
+    return x * factor, y * factor, z * factor
 
 
 def _shape_kwargs(spec: ObjectSpec) -> tuple[dict, dict]:

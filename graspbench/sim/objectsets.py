@@ -10,9 +10,11 @@ validated before any trial runs; a file that cannot serve as an object raises on
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import os
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import overload
@@ -23,17 +25,18 @@ import pybullet_data
 import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
-from graspbench.errors import GraspbenchError
-from graspbench.resources import data_root
-from graspbench.sim._quiet import c_output_silenced
-from graspbench.sim.gripper import MAX_OPENING_M
-from graspbench.sim.meshes import (
+from graspbench.assets import BUILT_SETS, IMPORTED_SETS
+from graspbench.assets.meshes import (
     MESH_SUFFIXES,
     cached_decomposition,
     count_obj_parts,
     load_mesh,
     min_width,
 )
+from graspbench.errors import GraspbenchError
+from graspbench.resources import data_root
+from graspbench.sim._quiet import c_output_silenced
+from graspbench.sim.gripper import MAX_OPENING_M
 from graspbench.sim.objects import (
     DEFAULT_DENSITY_KG_M3,
     DEFAULT_FRICTION,
@@ -43,7 +46,7 @@ from graspbench.sim.objects import (
 )
 from graspbench.sim.world import WORKSPACE_SIZE_M, vector3
 
-SHIPPED_SETS = ("household", "adversarial", "train")
+SHIPPED_SETS = (*BUILT_SETS, *IMPORTED_SETS)
 """Sets whose files ship under ``objects/``."""
 SET_NAMES = ("primitives", *SHIPPED_SETS)
 MANIFEST = "manifest.csv"
@@ -75,6 +78,8 @@ MIN_THICKNESS_M = 0.0005
 """Meshes thinner than this in some axis (m) are flat sheets, not objects."""
 DEFAULT_MESH_RGBA = (0.6, 0.6, 0.65, 1.0)
 """Colour of user meshes without one in a manifest."""
+DIGEST_CHARS = 16
+"""Hex characters kept of an object set's digest."""
 MIN_MASS_KG = 0.02
 MAX_MASS_KG = 0.5
 """Masses derived from volume are clipped into this plausible household range (kg)."""
@@ -212,9 +217,22 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
     return tuple(specs)
 
 
-def write_manifest(path: Path, specs: tuple[ObjectSpec, ...]) -> None:
-    """Write a manifest CSV for specs whose files lie in (or under) ``path``'s folder."""
+def write_manifest(
+    path: Path,
+    specs: tuple[ObjectSpec, ...],
+    extra: Mapping[str, Mapping[str, str]] | None = None,
+) -> None:
+    """Write a manifest CSV for specs whose files lie in (or under) ``path``'s folder.
+
+    Args:
+        path: The manifest to write.
+        specs: Its objects, in order.
+        extra: Further columns per object name (EGAD's grid cell), written after the
+            standard ones; read back with ``manifest_extras``.
+    """
     folder = path.parent.resolve()
+    extra = extra or {}
+    extra_columns = sorted({key for columns in extra.values() for key in columns})
 
     def relative(file: str | None) -> str:
         if not file:
@@ -227,7 +245,7 @@ def write_manifest(path: Path, specs: tuple[ObjectSpec, ...]) -> None:
 
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(MANIFEST_COLUMNS)
+        writer.writerow((*MANIFEST_COLUMNS, *extra_columns))
         for spec in specs:
             extents = [f"{e:.4f}" for e in spec.extents] if spec.extents else ["", "", ""]
             writer.writerow(
@@ -246,8 +264,19 @@ def write_manifest(path: Path, specs: tuple[ObjectSpec, ...]) -> None:
                     " ".join(f"{c:.3f}" for c in spec.rgba),
                     spec.source,
                     spec.licence,
+                    *(extra.get(spec.name, {}).get(key, "") for key in extra_columns),
                 ]
             )
+
+
+def manifest_extras(path: Path) -> dict[str, dict[str, str]]:
+    """The non-standard, non-empty columns of a manifest, per object name."""
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return {
+        row["name"]: {k: v for k, v in row.items() if k not in MANIFEST_COLUMNS and v}
+        for row in rows
+    }
 
 
 def _solid_measures(mesh: trimesh.Trimesh, where: Path) -> tuple[float, float]:
@@ -518,3 +547,18 @@ def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
     for spec in specs:
         check_fits(spec)
     return specs
+
+
+def object_set_digest(name_or_folder: str | Path) -> str:
+    """A short hash of an object set's contents: its objects' descriptions and files.
+
+    Two installations whose digests differ build different scenes from the same seed (a
+    run's ``config.json`` records it, so a replay can say why it cannot reproduce a run).
+    """
+    digest = hashlib.sha256()
+    for spec in object_set(name_or_folder):
+        digest.update(repr(replace(spec, path=None, collision_path=None)).encode())
+        for file in (spec.path, spec.collision_path):
+            if file is not None and Path(file).is_file():
+                digest.update(Path(file).read_bytes())
+    return digest.hexdigest()[:DIGEST_CHARS]

@@ -114,8 +114,10 @@ def _place_above(world: World, spec: ObjectSpec, xy, orientation, bottom_z: floa
     return body
 
 
-def _isolated(world: World, specs, rng, settle_steps: int, object_name: str | None) -> None:
-    spec = _choose(specs, rng, 1, object_name)[0]
+def _isolated(
+    world: World, specs, rng, settle_steps: int, object_name: str | None, scale_range
+) -> None:
+    spec = _choose(specs, rng, 1, scale_range, object_name)[0]
     for _ in range(ISOLATED_TRIES):
         xy = rng.uniform(-ISOLATED_RANGE_M, ISOLATED_RANGE_M, size=2)
         body = _drop(world, spec, xy, random_quaternion(rng), floor_z=0.0)
@@ -150,11 +152,11 @@ def _pile_box(world: World, inner: float) -> list[int]:
     return walls
 
 
-def _pile(world: World, specs, rng, count: int) -> None:
+def _pile(world: World, specs, rng, count: int, scale_range) -> None:
     inner = pile_box_inner(count)
     walls = _pile_box(world, inner)
     p = world.p
-    for spec in _choose(specs, rng, count):
+    for spec in _choose(specs, rng, count, scale_range):
         orientation = random_quaternion(rng)
         floor = world.highest_point() + PILE_DROP_GAP_M if world.objects else 0.0
         body = _place_above(world, spec, (0.0, 0.0), orientation, floor + DROP_MARGIN_M)
@@ -171,13 +173,13 @@ def _pile(world: World, specs, rng, count: int) -> None:
         world.p.removeBody(wall)
 
 
-def _packed(world: World, specs, rng, count: int) -> None:
+def _packed(world: World, specs, rng, count: int, scale_range) -> None:
     p = world.p
     placed = 0
     for _ in range(count * PACKED_TRIES_PER_OBJECT):
         if placed == count:
             break
-        spec = _choose(specs, rng, 1)[0]
+        spec = _choose(specs, rng, 1, scale_range)[0]
         xy = rng.uniform(-PACKED_RANGE_M, PACKED_RANGE_M, size=2)
         orientation = yaw_quaternion(rng.uniform(-np.pi, np.pi))
         body = _place_above(world, spec, xy, orientation, PACKED_LIFT_M)
@@ -188,11 +190,19 @@ def _packed(world: World, specs, rng, count: int) -> None:
         placed += 1
 
 
-def _choose(specs, rng, count: int, name: str | None = None) -> list[ObjectSpec]:
+def _choose(
+    specs, rng, count: int, scale_range: tuple[float, float] | None, name: str | None = None
+) -> list[ObjectSpec]:
     if name is not None:
-        return [find_object(specs, name)] * count
-    indices = rng.choice(len(specs), size=count, replace=count > len(specs))
-    return [specs[int(i)] for i in indices]
+        chosen = [find_object(specs, name)] * count
+    else:
+        indices = rng.choice(len(specs), size=count, replace=count > len(specs))
+        chosen = [specs[int(i)] for i in indices]
+    if scale_range is None:
+        return chosen
+    # Drawn only when asked for, so that scenes without scaling keep their random stream.
+    factors = rng.uniform(scale_range[0], scale_range[1], size=count)
+    return [spec.scaled(float(f)) for spec, f in zip(chosen, factors, strict=True)]
 
 
 def build_scene(
@@ -203,6 +213,7 @@ def build_scene(
     rng: np.random.Generator,
     settle_steps: int = DEFAULT_SETTLE_STEPS,
     object_name: str | None = None,
+    scale_range: tuple[float, float] | None = None,
 ) -> list[PlacedObject]:
     """Populate an empty world with a scene and let it settle.
 
@@ -217,6 +228,9 @@ def build_scene(
         rng: The generator every random choice is drawn from.
         settle_steps: Final settling budget (steps).
         object_name: Isolated scenes only: which object, instead of a random one.
+        scale_range: Each object is scaled by a factor uniform in this (low, high) range,
+            relative to its set's scale, its mass unchanged (VGN's per-object scaling);
+            None: no scaling, and no draw.
 
     Returns:
         The objects left in the workspace, at rest, in the order they were added.
@@ -224,12 +238,12 @@ def build_scene(
     if kind not in SCENE_KINDS:
         raise ValueError(f"unknown scene kind '{kind}': valid kinds are {', '.join(SCENE_KINDS)}")
     if kind == "isolated":
-        _isolated(world, specs, rng, settle_steps, object_name)
+        _isolated(world, specs, rng, settle_steps, object_name, scale_range)
     else:
         if kind == "pile":
-            _pile(world, specs, rng, num_objects)
+            _pile(world, specs, rng, num_objects, scale_range)
         else:
-            _packed(world, specs, rng, num_objects)
+            _packed(world, specs, rng, num_objects, scale_range)
         world.settle(settle_steps)
     return scene_contents(world)
 

@@ -8,6 +8,7 @@ steps (never by wall-clock time), so a trial replays identically from its seed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,6 +132,9 @@ class World:
         self.step_count = 0
         self.table_id = -1
         self._next_index = 0
+        self.observers: list[Callable[[int], None]] = []
+        """Called with the step count after every simulation step (a replay renders
+        frames with them; they must not change the simulation)."""
         self.reset()
 
     @property
@@ -192,9 +196,16 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance the simulation by ``n`` fixed time steps."""
         p = self.p
+        if not self.observers:
+            for _ in range(n):
+                p.stepSimulation()
+            self.step_count += n
+            return
         for _ in range(n):
             p.stepSimulation()
-        self.step_count += n
+            self.step_count += 1
+            for observer in self.observers:
+                observer(self.step_count)
 
     def in_workspace(self, position) -> bool:
         """True if a world-frame point's x and y lie inside the workspace square."""
