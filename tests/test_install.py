@@ -70,3 +70,15 @@ def test_wheel_install_runs_the_ci_protocol(tmp_path):
         expected = ROOT / "results" / ("ci" if planner == "random" else "ci-mlgsl") / "summary.csv"
         got = (workdir / planner / "summary.csv").read_text().splitlines()[1].split(",")[:8]
         assert got == expected.read_text().splitlines()[1].split(",")[:8]
+
+
+def test_every_shipped_set_is_packaged_as_data():
+    import tomllib
+
+    from graspbench.sim.objectsets import SHIPPED_SETS
+
+    data_files = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "data-files"
+    ]
+    for name in SHIPPED_SETS:
+        assert data_files.get(f"share/graspbench/objects/{name}") == [f"objects/{name}/*"], name
