@@ -149,7 +149,7 @@ def bench_attempts(
             start = time.perf_counter()
             obs, _ = env.reset(seed=seed + i)
             reset_done = time.perf_counter()
-            grasp = aimed_grasp(obs["segmentation"], env.camera)
+            grasp = aimed_grasp(obs["segmentation"], env.scene.camera)
             _, reward, _, _, info = env.step(
                 np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
             )

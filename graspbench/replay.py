@@ -203,7 +203,7 @@ class _View:
     def frame(self) -> np.ndarray:
         """One RGB frame: the view, the depth panel, the caption bar."""
         width, height = VIEW_SIZE_PX
-        _, _, rgba, _, _ = self.env.world.p.getCameraImage(
+        _, _, rgba, _, _ = self.env.scene.world.p.getCameraImage(
             width,
             height,
             viewMatrix=self.view,
@@ -266,7 +266,7 @@ def replay(
     def on_step(step: int) -> None:
         if gui:
             time.sleep(GUI_STEP_S)
-        closing = env.gripper.closing and current[0] not in recording.closing_frames
+        closing = env.scene.gripper.closing and current[0] not in recording.closing_frames
         if (frames == "all" and step % FRAME_EVERY_STEPS == 0) or (frames == "closing" and closing):
             recording.frames.append(view.frame())
             if closing:
@@ -288,7 +288,7 @@ def replay(
             recording.frames.append(view.frame())
 
     try:
-        env.world.observers.append(on_step)
+        env.scene.world.observers.append(on_step)
         played = play_unit(
             env,
             planner,

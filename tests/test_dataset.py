@@ -57,7 +57,7 @@ def _replay(options: DatasetOptions, root) -> list[tuple[int, int]]:
             np.testing.assert_array_equal(
                 encode_depth(obs["depth"], options.depth_format), data.arrays["depth"][i]
             )
-            labeller = Labeller.for_observation(env, obs)
+            labeller = Labeller.for_scene(env.scene, obs)
             ok = 0
             for u, v, phi, w in data.labels(i):
                 grasp = Grasp(float(u), float(v), float(phi), float(w))
@@ -353,7 +353,7 @@ def test_labeller_judges_a_grasp_as_the_benchmark_does(
     household_env, name, seed, values, succeeded
 ):
     obs, _ = household_env.reset(seed=seed, options={"object": name})
-    labeller = Labeller.for_observation(household_env, obs)
+    labeller = Labeller.for_scene(household_env.scene, obs)
     labelled = labeller.attempt(Grasp(*values))
     labeller.release()
     _, reward, *_ = household_env.step(np.array(values, dtype=np.float32))

@@ -272,7 +272,7 @@ def _reset(env, options: DatasetOptions, index: int, seed: int):
     """
     for retry in range(SCENE_RETRIES + 1):
         try:
-            obs, info = env.reset(seed=seed, options=reset_options(options, index, env.specs))
+            obs, info = env.reset(seed=seed, options=reset_options(options, index, env.scene.specs))
             return obs, info, seed
         except SceneBuildError:
             if retry == SCENE_RETRIES:
@@ -289,9 +289,9 @@ def _label(env, options: DatasetOptions, index: int, seed: int) -> dict:
     config = options.label_config()
     rng = np.random.default_rng(np.random.SeedSequence([options.seed, index, CANDIDATE_STREAM]))
     start = time.perf_counter()
-    candidates = draw_candidates(depth, env.camera, rng, config)
+    candidates = draw_candidates(depth, env.scene.camera, rng, config)
     sample_s = time.perf_counter() - start
-    labeller = Labeller.for_observation(env, obs)
+    labeller = Labeller.for_scene(env.scene, obs)
     labels, stats = labeller.label(candidates, config)
     labeller.release()
     label_array = np.array(
@@ -299,7 +299,7 @@ def _label(env, options: DatasetOptions, index: int, seed: int) -> dict:
     ).reshape(-1, 4)
     scene = {
         "seed": seed,
-        "reset_options": reset_options(options, index, env.specs),
+        "reset_options": reset_options(options, index, env.scene.specs),
         "objects": info["objects"],
         "removed": info["removed"],
     }

@@ -54,6 +54,7 @@ from graspbench.sim.gripper import (
     Gripper,
     top_down_quaternion,
 )
+from graspbench.sim.scene import Scene
 from graspbench.sim.world import TIME_STEP_S, World
 
 LABELLER_VERSION = 2
@@ -331,20 +332,21 @@ class Labeller:
         self._body_of_index = {obj.index + 1: body for body, obj in world.objects.items()}
 
     @classmethod
-    def for_observation(cls, env, observation: dict) -> Labeller:
-        """A labeller of the scene a ``PlanarGraspEnv`` has just observed.
+    def for_scene(cls, scene: Scene, observation: dict) -> Labeller:
+        """A labeller of the scene that has just been observed.
 
         Args:
-            env: The environment (after ``reset``), observing depth and segmentation.
-            observation: Its observation; its depth (m) is what candidates are lifted with.
+            scene: The built and observed scene (``PlanarGraspEnv.scene``).
+            observation: Its observation (depth and segmentation, as the environment's);
+                its depth (m) is what candidates are lifted with.
         """
         return cls(
-            env.world,
-            env.gripper,
-            env.camera,
+            scene.world,
+            scene.gripper,
+            scene.camera,
             observation["depth"],
             observation["segmentation"],
-            env.execution,
+            scene.execution,
         )
 
     def release(self) -> None:

@@ -13,26 +13,24 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from graspbench.grasp import MAX_WIDTH_PX, Grasp, lift_grasp
+from graspbench.grasp import MAX_WIDTH_PX, Grasp
 from graspbench.sim.camera import (
     DEFAULT_IMAGE_SIZE_PX,
     FAR_M,
     Camera,
-    CameraIntrinsics,
     DepthNoise,
     RenderedImage,
 )
-from graspbench.sim.execution import ExecutionConfig, GraspAttempt, execute_grasp
+from graspbench.sim.execution import ExecutionConfig, GraspAttempt
 from graspbench.sim.gripper import Gripper
 from graspbench.sim.objectsets import object_set
-from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS, build_scene, scene_contents
+from graspbench.sim.scene import Scene
+from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS, scene_contents
 from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
 
 OBSERVATION_KEYS = ("depth", "rgb", "segmentation")
 DEFAULT_MAX_CONSECUTIVE_FAILURES = 5
 """The paper's clutter-removal rule: a round ends after 5 failed grasps in a row."""
-AFTER_GRASP_SETTLE_STEPS = 480
-"""Budget for the remaining objects to settle after an attempt (2 s)."""
 RENDER_FPS = 2
 """Playback rate for recorded episodes: one grasp attempt per frame."""
 SUCCESS_BGR = (40, 200, 40)
@@ -47,7 +45,9 @@ class PlanarGraspEnv(gym.Env):
     One step is one planar grasp attempt, the paper's setting: the agent sees a top-down
     depth image and names a grasp in the image; the gripper descends along the optical axis
     to 1 cm past the depth at the grasp centre, closes, lifts 15 cm and holds. A grasped
-    object is removed, so a clutter episode is the paper's clutter removal.
+    object is removed, so a clutter episode is the paper's clutter removal. The simulation
+    itself (world, gripper, camera, objects, noise) is ``self.scene``, a
+    ``graspbench.sim.scene.Scene``; the environment adds Gymnasium's interface to it.
 
     ## Action Space
 
@@ -143,22 +143,26 @@ class PlanarGraspEnv(gym.Env):
                 f"observation_keys must be a non-empty subset of {OBSERVATION_KEYS}, "
                 f"got {observation_keys}"
             )
-        self.specs = object_set(objects)
-        self.scene = scene
         self.num_objects = 1 if scene == "isolated" else num_objects
         height, width = cast(
             tuple[int, int], (image_size, image_size) if np.isscalar(image_size) else image_size
         )
-        self.camera = Camera(CameraIntrinsics.for_view(int(width), int(height)))
-        self.noise = DepthNoise() if noise is True else (noise or None)
+        if object_scale is not None and not 0 < object_scale[0] <= object_scale[1]:
+            raise ValueError(f"object_scale must be (low, high), 0 < low <= high: {object_scale}")
+        self.scene = Scene.with_image_size(
+            object_set(objects),
+            scene,
+            int(width),
+            int(height),
+            noise=DepthNoise() if noise is True else (noise or None),
+            execution=execution,
+            settle_steps=settle_steps,
+            object_scale=object_scale,
+            gui=gui,
+        )
         self.max_consecutive_failures = max_consecutive_failures
         self.render_mode = render_mode
         self.observation_keys = tuple(observation_keys)
-        self.execution = execution or ExecutionConfig()
-        self.settle_steps = settle_steps
-        if object_scale is not None and not 0 < object_scale[0] <= object_scale[1]:
-            raise ValueError(f"object_scale must be (low, high), 0 < low <= high: {object_scale}")
-        self.object_scale = object_scale
 
         h, w = self.camera.intrinsics.height, self.camera.intrinsics.width
         all_spaces: dict[str, spaces.Space] = {
@@ -173,41 +177,49 @@ class PlanarGraspEnv(gym.Env):
             dtype=np.float32,
         )
 
-        self._world: World | None = World(gui=gui)
-        self._gripper: Gripper | None = None
-        self._image: RenderedImage | None = None
-        self._depth: np.ndarray | None = None
         self._last_grasp: Grasp | None = None
         self._last_success = False
         self._consecutive_failures = 0
+        self._closed = False
+
+    @property
+    def camera(self) -> Camera:
+        """The scene's depth camera."""
+        return self.scene.camera
+
+    @property
+    def specs(self) -> tuple:
+        """The objects scenes are drawn from."""
+        return self.scene.specs
 
     @property
     def world(self) -> World:
         """The simulation; raises once the environment is closed."""
-        if self._world is None:
+        if self._closed:
             raise RuntimeError("the environment has been closed")
-        return self._world
+        return self.scene.world
 
     @property
     def gripper(self) -> Gripper:
         """The episode's gripper; raises before the first reset."""
-        if self._gripper is None:
-            raise RuntimeError("call reset() before using the gripper")
-        return self._gripper
+        try:
+            return self.scene.gripper
+        except RuntimeError:
+            raise RuntimeError("call reset() before using the gripper") from None
 
     @property
     def depth(self) -> np.ndarray:
         """The depth image of the last observation (metres, noise included)."""
-        if self._depth is None:
+        if self.scene.depth is None:
             raise RuntimeError("call reset() first")
-        return self._depth
+        return self.scene.depth
 
     @property
     def segmentation(self) -> np.ndarray:
         """Object index + 1 per pixel of the last observation (0: table or nothing)."""
-        if self._image is None:
+        if self.scene.image is None:
             raise RuntimeError("call reset() first")
-        return self._object_indices(self._image.segmentation)
+        return self.scene.object_indices(self.scene.image.segmentation)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -223,30 +235,18 @@ class PlanarGraspEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         num_objects = int(options.get("num_objects", self.num_objects))
-        if self.scene != "isolated" and not 1 <= num_objects <= MAX_SCENE_OBJECTS:
+        if self.scene.kind != "isolated" and not 1 <= num_objects <= MAX_SCENE_OBJECTS:
             raise ValueError(f"num_objects must be in [1, {MAX_SCENE_OBJECTS}], got {num_objects}")
-        world = self.world
-        world.reset()
-        self._gripper = Gripper(world.p)
-        build_scene(
-            world,
-            self.specs,
-            self.scene,
-            num_objects,
-            self.np_random,
-            settle_steps=self.settle_steps,
-            object_name=options.get("object"),
-            scale_range=self.object_scale,
-        )
+        self.scene.build(self.np_random, num_objects, object_name=options.get("object"))
         self._last_grasp = None
         self._consecutive_failures = 0
         observation = self._observe()
-        info = self._info(removed=list(world.removed))
+        info = self._info(removed=list(self.world.removed))
         return observation, info
 
     def step(self, action) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Execute one grasp (u, v, phi, w); actions outside the space are clipped to it."""
-        if self._gripper is None or self._depth is None:
+        if self.scene.depth is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (4,) or not np.all(np.isfinite(action)):
@@ -272,53 +272,26 @@ class PlanarGraspEnv(gym.Env):
         """Execute an image-space grasp on the current scene and let the rest settle.
 
         The grasp is lifted into the world with the depth the agent observed (noise
-        included), as a real robot would.
+        included), as a real robot would (``Scene.execute``).
 
         Returns:
             The attempt record, the objects removed (grasped, fallen, out of the workspace),
             and whether a physics blow-up was detected.
         """
-        if self._image is None or self._depth is None or self._gripper is None:
+        if self.scene.depth is None:
             raise RuntimeError("call reset() before execute()")
-        world = self.world
-        row, col = self.camera.pixel_index(grasp.u, grasp.v)
-        body = int(self._image.segmentation[row, col])
-        target = body if body in world.objects else None
-        already_removed = len(world.removed)
-        world_grasp = lift_grasp(grasp, self._depth, self.camera)
-        if world_grasp is None:
-            # A real sensor's dropout: no point to aim at, so the attempt fails unexecuted.
-            attempt = GraspAttempt.without_depth(world.objects[target].name if target else None)
-            return attempt, [], False
-        attempt = execute_grasp(
-            world,
-            self._gripper,
-            world_grasp,
-            approach_axis=self.camera.optical_axis,
-            target_body=target,
-            config=self.execution,
-        )
-        settled = world.settle(AFTER_GRASP_SETTLE_STEPS)
-        return attempt, world.removed[already_removed:], attempt.blowup or settled.blowup
+        done = self.scene.execute(grasp)
+        return done.attempt, done.removed, done.blowup
 
     def _observe(self) -> dict[str, np.ndarray]:
-        self._image = self.camera.render(self.world.p)
-        depth = self._image.depth
-        if self.noise is not None:
-            depth = self.noise.apply(depth, self.np_random)
-        self._depth = np.clip(depth, 0.0, FAR_M).astype(np.float32)
-        observation = {"depth": self._depth}
+        depth = self.scene.observe(self.np_random)
+        observation = {"depth": depth}
+        image = cast(RenderedImage, self.scene.image)
         if "rgb" in self.observation_keys:
-            observation["rgb"] = self._image.rgb.copy()
+            observation["rgb"] = image.rgb.copy()
         if "segmentation" in self.observation_keys:
-            observation["segmentation"] = self._object_indices(self._image.segmentation)
+            observation["segmentation"] = self.scene.object_indices(image.segmentation)
         return {key: observation[key] for key in self.observation_keys}
-
-    def _object_indices(self, segmentation: np.ndarray) -> np.ndarray:
-        lookup = np.zeros(max(segmentation.max(), max(self.world.objects, default=0)) + 2, int)
-        for body, obj in self.world.objects.items():
-            lookup[body + 1] = obj.index + 1
-        return lookup[segmentation + 1].astype(np.int32)
 
     def _info(self, removed: list) -> dict[str, Any]:
         return {
@@ -332,9 +305,9 @@ class PlanarGraspEnv(gym.Env):
         """The camera's colour image with the last attempted grasp drawn on it."""
         if self.render_mode != "rgb_array":
             return None
-        if self._image is None:
+        if self.scene.image is None:
             raise RuntimeError("call reset() before render()")
-        bgr = cv2.cvtColor(self._image.rgb, cv2.COLOR_RGB2BGR)
+        bgr = cv2.cvtColor(self.scene.image.rgb, cv2.COLOR_RGB2BGR)
         if self._last_grasp is not None:
             corners = np.round(self._last_grasp.rectangle()).astype(np.int32)
             colour = SUCCESS_BGR if self._last_success else FAILURE_BGR
@@ -344,7 +317,5 @@ class PlanarGraspEnv(gym.Env):
 
     def close(self) -> None:
         """Release the physics client. Safe to call more than once."""
-        if self._world is not None:
-            self._world.close()
-            self._world = None
-        self._gripper = None
+        self.scene.close()
+        self._closed = True

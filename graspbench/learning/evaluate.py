@@ -168,7 +168,7 @@ def physical_scores(
             height, width = obs["depth"].shape
             rows = rng.integers(0, height, size=samples)
             cols = rng.integers(0, width, size=samples)
-            labeller = Labeller.for_observation(env, obs)
+            labeller = Labeller.for_scene(env.scene, obs)
             best_succeeded.append(labeller.attempt(select_grasps(maps, 1)[0]))
             for row, col in zip(rows, cols, strict=True):
                 grasp = maps.grasp_at(int(row), int(col))

@@ -103,8 +103,10 @@ class CeilingWorker(Worker):
         obs, _ = env.reset(seed=unit.seed, options={"object": unit.object})
         config = LabelConfig(attempts=n, max_labels=n, confirm=True)
         seeds = np.random.SeedSequence([self.protocol.seed, unit.index, CANDIDATE_STREAM])
-        grasps = draw_candidates(obs["depth"], env.camera, np.random.default_rng(seeds), config)
-        labeller = Labeller.for_observation(env, obs)
+        grasps = draw_candidates(
+            obs["depth"], env.scene.camera, np.random.default_rng(seeds), config
+        )
+        labeller = Labeller.for_scene(env.scene, obs)
         try:
             labels, stats = labeller.label(grasps, config)
         finally:
