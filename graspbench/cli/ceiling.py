@@ -7,6 +7,7 @@ from pathlib import Path
 
 from graspbench.cli.options import (
     DEFAULT_RUNS,
+    add_protocol_arguments,
     add_resume_overwrite,
     add_workers,
     positive,
@@ -41,10 +42,7 @@ def register(commands) -> None:
         "ceiling",
         help="how many trials of an isolated protocol some grasp can win (a bound on planners)",
     )
-    ceiling.add_argument("--protocol", required=True, help="isolated protocol name or .toml path")
-    ceiling.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
-    ceiling.add_argument("--trials", type=positive(1), help="override the trials per object")
-    ceiling.add_argument("--seed", type=positive(0), help="override the protocol's base seed")
+    add_protocol_arguments(ceiling, clutter=False)
     ceiling.add_argument(
         "--candidates",
         type=positive(1),

@@ -159,3 +159,21 @@ def add_resume_overwrite(parser: argparse.ArgumentParser, what: str) -> None:
     again = parser.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help=f"continue an interrupted {what}")
     again.add_argument("--overwrite", action="store_true", help=f"replace a {what} in --out")
+
+
+def add_protocol_arguments(parser: argparse.ArgumentParser, clutter: bool = True) -> None:
+    """Add ``--protocol`` and its overrides (``clutter`` False: no ``--rounds``)."""
+    from graspbench.protocols.spec import protocol_names
+
+    parser.add_argument(
+        "--protocol",
+        required=True,
+        help=f"protocol: {', '.join(protocol_names())}, or a path to a .toml file",
+    )
+    parser.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
+    parser.add_argument(
+        "--trials", type=positive(1), help="isolated: override the attempts per object"
+    )
+    if clutter:
+        parser.add_argument("--rounds", type=positive(1), help="clutter-type: override the rounds")
+    parser.add_argument("--seed", type=positive(0), help="override the protocol's base seed")

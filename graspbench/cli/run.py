@@ -10,11 +10,11 @@ from graspbench.cli.options import (
     DEFAULT_RUNS,
     add_executor_arguments,
     add_planner_arguments,
+    add_protocol_arguments,
     add_resume_overwrite,
     add_workers,
     executor_of,
     planner_options,
-    positive,
     safe_name,
 )
 
@@ -54,7 +54,6 @@ def _run(args: argparse.Namespace) -> int:
 def register(commands) -> None:
     """Add this command's parser to the ``graspbench`` subcommands."""
     from graspbench.planners import planner_names
-    from graspbench.protocols.spec import protocol_names
 
     run = commands.add_parser(
         "run",
@@ -69,17 +68,7 @@ def register(commands) -> None:
         help=f"planner: {', '.join(planner_names())} (learned: any checkpoint given with "
         "--model, its network read from the file), or package.module:Class",
     )
-    run.add_argument(
-        "--protocol",
-        required=True,
-        help=f"protocol: {', '.join(protocol_names())}, or a path to a .toml file",
-    )
-    run.add_argument("--objects", metavar="SET|DIR", help="override the protocol's object set")
-    run.add_argument(
-        "--trials", type=positive(1), help="isolated: override the attempts per object"
-    )
-    run.add_argument("--rounds", type=positive(1), help="clutter-type: override the rounds")
-    run.add_argument("--seed", type=positive(0), help="override the protocol's base seed")
+    add_protocol_arguments(run)
     add_workers(run)
     add_executor_arguments(run)
     run.add_argument("--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/...)")

@@ -44,8 +44,10 @@ from graspbench.sim.execution import (
     SUCCESS_LIFT_M,
     TABLE_NAME,
     ExecutionConfig,
+    close_fingers,
     descend,
     execute_grasp,
+    holds,
 )
 from graspbench.sim.gripper import (
     FINGER_THICKNESS_M,
@@ -432,11 +434,7 @@ class Labeller:
             touched, _ = descend(gripper, world, start, bottom, orientation, config)
             if not touched <= {target, world.table_id}:
                 return False, world.step_count - start_step
-        gripper.start_closing()
-        for _ in range(config.close_steps):
-            world.step()
-            if gripper.finger_speed() < config.close_still_m_s:
-                break
+        close_fingers(world, gripper, config)
         if gripper.opening() < EMPTY_OPENING_M or not gripper.held_between_fingers(target):
             return False, world.step_count - start_step
         lift_steps = max(1, math.ceil(SCREEN_LIFT_M / (config.lift_speed * TIME_STEP_S)))
@@ -448,7 +446,7 @@ class Labeller:
             world.step()
         world.step(SCREEN_HOLD_STEPS)
         rise = p.getBasePositionAndOrientation(target)[0][2] - z0
-        held = rise >= SCREEN_MIN_RISE_M and gripper.held_between_fingers(target)
+        held = holds(gripper, target, rise, SCREEN_MIN_RISE_M)
         return held, world.step_count - start_step
 
     def confirm(

@@ -188,6 +188,25 @@ def descend(
     return touched, contact_stop
 
 
+def close_fingers(world: World, gripper: Gripper, config: ExecutionConfig) -> None:
+    """Close the fingers until they stop (``close_still_m_s``) or ``close_steps`` pass."""
+    gripper.start_closing()
+    for _ in range(config.close_steps):
+        world.step()
+        if gripper.finger_speed() < config.close_still_m_s:
+            break
+
+
+def holds(gripper: Gripper, body: int, rise: float, min_rise: float) -> bool:
+    """The success judge: ``body`` rose at least ``min_rise`` (m) and is between the fingers.
+
+    The benchmark's attempts apply it with ``SUCCESS_LIFT_M`` after their lift, and the
+    labeller's screen with the same allowed lag below its shorter lift, so trials and labels
+    share one judge.
+    """
+    return rise >= min_rise and gripper.held_between_fingers(body)
+
+
 def execute_grasp(
     world: World,
     gripper: Gripper,
@@ -235,11 +254,7 @@ def execute_grasp(
     blowup = world.prune(remove)[1]
 
     close_z = float(gripper.tcp_position()[2])
-    gripper.start_closing()
-    for _ in range(config.close_steps):
-        world.step()
-        if gripper.finger_speed() < config.close_still_m_s:
-            break
+    close_fingers(world, gripper, config)
     blowup |= world.prune(remove)[1]
 
     lift_from = gripper.tcp_position()
@@ -260,11 +275,7 @@ def execute_grasp(
         for body, z0 in heights_before.items()
         if body in world.objects
     }
-    held = [
-        body
-        for body, rise in lifted.items()
-        if rise >= SUCCESS_LIFT_M and gripper.held_between_fingers(body)
-    ]
+    held = [body for body, rise in lifted.items() if holds(gripper, body, rise, SUCCESS_LIFT_M)]
     grasped = max(held, key=lambda body: lifted[body]) if held else None
     final_opening = gripper.opening()
     best_rise = lifted[grasped] if grasped is not None else max(lifted.values(), default=0.0)
