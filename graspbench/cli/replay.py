@@ -29,8 +29,13 @@ def _replay(args: argparse.Namespace) -> int:
     if args.out is not None:
         write_animation(recording, args.out)
         size_kb = args.out.stat().st_size / 1024
+        what = (
+            "the last attempt's closing moment"
+            if args.out.suffix.lower() == ".png"
+            else plural(len(recording.frames), "frame")
+        )
         text += (
-            f"; {plural(len(recording.frames), 'frame')} written to {args.out} ({size_kb:.0f} KB, "
+            f"; {what} written to {args.out} ({size_kb:.0f} KB, "
             f"{time.perf_counter() - start:.1f} s)"
         )
     print(text)
