@@ -185,3 +185,19 @@ def test_imported_sets_ship_with_their_provenance(set_name):
     readme = (folder / "README.md").read_text()
     assert f"objects: {len(specs)} imported" in readme
     assert "graspbench objects import" in readme
+
+
+def test_egad_set_carries_its_grid_cells():
+    extras = manifest_extras(objects_root() / "egad" / "manifest.csv")
+    cells = {(c["difficulty"], c["complexity"]) for c in extras.values()}
+    assert {d for d, _ in cells} <= set("ABCDEFG") and {c for _, c in cells} <= set("0123456")
+    assert all(f"{d}{c}" in extras for d, c in cells)
+    assert len(cells) == len(extras) >= 40
+    # EGAD's rule: the largest extent of each mesh's oriented bounding box is the opening.
+    from graspbench.assets.meshes import load_mesh
+
+    for spec in object_set("egad")[:5]:
+        extents = load_mesh(spec.path, spec.scale).bounding_box_oriented.primitive.extents
+        assert max(extents) == pytest.approx(MAX_OPENING_M, rel=0.02) or min(
+            extents
+        ) == pytest.approx(0.8 * MAX_OPENING_M, rel=0.02)

@@ -32,6 +32,7 @@ PROTOCOL_CELLS = (
     "clutter",
     "pile",
     "packed",
+    "egad",
     "vgn-pile",
     "vgn-packed",
 )
