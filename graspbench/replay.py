@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import sys
 import time
@@ -34,7 +33,12 @@ from graspbench.grasp import Grasp
 from graspbench.outputs import replaced_on_success
 from graspbench.protocols.runner import format_value, play_unit, protocol_env, units_of
 from graspbench.protocols.spec import Protocol
-from graspbench.protocols.tables import CONFIG, REPEAT_RADIUS_PX, TRIALS, read_trials
+from graspbench.protocols.tables import (
+    CONFIG,
+    TRIALS,
+    read_trials,
+    repeats_previous,
+)
 
 FRAME_EVERY_STEPS = 12
 """Simulation steps (of 1/240 s) between frames: 20 frames per simulated second."""
@@ -79,12 +83,14 @@ class Recording:
 
     Attributes:
         frames: RGB images (H, W, 3) uint8, in order.
+        start_frames: Per attempt index, the index of the frame as it began.
         closing_frames: Per attempt index, the index of the first frame after the gripper
-            began to close.
+            began to close (attempts without depth never close).
         attempts: Per attempt index, its replayed row.
     """
 
     frames: list[np.ndarray] = field(default_factory=list)
+    start_frames: dict[int, int] = field(default_factory=dict)
     closing_frames: dict[int, int] = field(default_factory=dict)
     attempts: dict[int, dict] = field(default_factory=dict)
 
@@ -284,8 +290,9 @@ def replay(
             + (", collided before closing" if int(row["collision"]) else "")
             + f" ({config['planner']})",
         )
-        if frames == "all":
+        if frames != "none":
             recording.frames.append(view.frame())
+            recording.start_frames[index] = len(recording.frames) - 1
 
     try:
         env.scene.world.observers.append(on_step)
@@ -324,7 +331,8 @@ def write_animation(recording: Recording, out: Path, still: int | None = None) -
     Args:
         recording: The replay's frames.
         out: ``.gif``, ``.mp4`` or ``.png``.
-        still: For ``.png``: which frame (default: the last attempt's closing moment).
+        still: For ``.png``: which frame (default: the last attempt's closing moment, or its
+            start if it never closed).
 
     Raises:
         ReplayError: For an unsupported suffix, no frames, or MP4 without imageio.
@@ -340,8 +348,12 @@ def write_animation(recording: Recording, out: Path, still: int | None = None) -
     with replaced_on_success(out, suffix=".tmp" + suffix) as partial:
         if suffix == ".png":
             if still is None:
-                closing = list(recording.closing_frames.values())
-                still = closing[-1] if closing else len(recording.frames) - 1
+                last = max(recording.start_frames, default=None)
+                still = (
+                    len(recording.frames) - 1
+                    if last is None
+                    else recording.closing_frames.get(last, recording.start_frames[last])
+                )
             Image.fromarray(recording.frames[still]).save(partial, format="PNG")
         elif suffix == ".gif":
             images = [
@@ -375,12 +387,8 @@ def failure_kind(row: dict, previous: dict | None) -> str | None:
         return None
     if int(row["collision"]):
         return "collided"
-    if previous is not None and previous["round"] == row["round"] and not int(previous["success"]):
-        shift = math.hypot(
-            float(row["u"]) - float(previous["u"]), float(row["v"]) - float(previous["v"])
-        )
-        if shift <= REPEAT_RADIUS_PX:
-            return "repeated"
+    if repeats_previous(row, previous):
+        return "repeated"
     if float(row["lift_height_m"]) >= DROP_RISE_M:
         return "dropped"
     return "lifted nothing"
@@ -403,8 +411,8 @@ def gallery_rows(rows: list[dict], per_kind: int, successes: bool) -> Iterator[t
 def gallery(run: Path, out: Path, per_kind: int = 3, successes: bool = False) -> list[Path]:
     """Contact sheets of a run's first failures of each kind (and successes), as PNGs.
 
-    Each still is the moment the gripper began to close (the last frame for an attempt
-    that never closed), captioned with round, attempt, object and planner.
+    Each still is the moment the gripper began to close (the attempt's start for one that
+    never closed: no depth under its centre), captioned with round, attempt, object and planner.
 
     Args:
         run: The run folder.
@@ -422,13 +430,17 @@ def gallery(run: Path, out: Path, per_kind: int = 3, successes: bool = False) ->
 
     _, rows = read_run(run)
     chosen = list(gallery_rows(rows, per_kind, successes))
+    last_attempt: dict[int, int] = {}
+    for _, row in chosen:
+        unit = int(row["round"])
+        last_attempt[unit] = max(last_attempt.get(unit, 0), int(row["attempt"]))
+    # One replay per round, up to its last chosen attempt, gives every still of the round.
+    recordings = {u: replay(run, u, a, frames="closing")[0] for u, a in last_attempt.items()}
     stills: dict[str, list[np.ndarray]] = {}
     for kind, row in chosen:
-        recording, _ = replay(run, int(row["round"]), int(row["attempt"]), frames="closing")
-        attempt = int(row["attempt"])
-        index = recording.closing_frames.get(attempt, len(recording.frames) - 1)
-        if recording.frames:
-            stills.setdefault(kind, []).append(recording.frames[index])
+        recording, attempt = recordings[int(row["round"])], int(row["attempt"])
+        index = recording.closing_frames.get(attempt, recording.start_frames[attempt])
+        stills.setdefault(kind, []).append(recording.frames[index])
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, kinds in (("failures", FAILURE_KINDS), ("successes", ("success",))):

@@ -49,6 +49,8 @@ from graspbench.sim.objectsets import (
     check_fits,
     mass_from_volume,
     objects_root,
+    urdf_mesh_path,
+    urdf_meshes_of,
     write_manifest,
 )
 from graspbench.sim.world import vector3
@@ -195,7 +197,7 @@ def find_sources(where: SourceFolder) -> list[Source]:
     referenced: set[Path] = set()
     for urdf in (p for p in files if p.suffix.lower() == ".urdf"):
         sources.append(_urdf_source(urdf, prefix))
-        referenced |= _urdf_meshes(urdf)
+        referenced |= urdf_meshes_of(urdf)
     for mesh in (p for p in files if p.suffix.lower() in MESH_SUFFIXES):
         if mesh.resolve() not in referenced:
             sources.append(Source(name=_safe_name(prefix + mesh.stem), mesh=mesh))
@@ -208,17 +210,6 @@ def find_sources(where: SourceFolder) -> list[Source]:
 
 def _safe_name(text: str) -> str:
     return NAME_UNSAFE.sub("_", text)
-
-
-def _urdf_meshes(urdf: Path) -> set[Path]:
-    try:
-        root = ElementTree.parse(urdf).getroot()
-    except (ElementTree.ParseError, OSError):
-        return set()
-    return {
-        (urdf.parent / m.get("filename", "").removeprefix("package://")).resolve()
-        for m in root.iter("mesh")
-    }
 
 
 def _urdf_source(urdf: Path, prefix: str) -> Source:
@@ -237,7 +228,7 @@ def _urdf_source(urdf: Path, prefix: str) -> Source:
     friction_element = root.find(".//contact/lateral_friction")
     return Source(
         name=name,
-        mesh=urdf.parent / mesh.get("filename", "").removeprefix("package://"),
+        mesh=urdf_mesh_path(urdf, mesh.get("filename", "")),
         urdf=urdf,
         mass=_number(mass_element),
         friction=_number(friction_element),

@@ -101,18 +101,27 @@ def failure_causes(rows: list[dict]) -> dict[str, int]:
     failures = collision = repeated = 0
     previous: dict | None = None
     for row in rows:
-        if previous is not None and previous["round"] != row["round"]:
-            previous = None
         if not int(row["success"]):
             failures += 1
             collision += int(row["collision"])
-            if previous is not None and not int(previous["success"]):
-                shift = np.hypot(
-                    float(row["u"]) - float(previous["u"]), float(row["v"]) - float(previous["v"])
-                )
-                repeated += int(shift <= REPEAT_RADIUS_PX)
+            repeated += int(repeats_previous(row, previous))
         previous = row
     return {"failures": failures, "collision": collision, "repeated": repeated}
+
+
+def repeats_previous(row: dict, previous: dict | None) -> bool:
+    """True for a failure within REPEAT_RADIUS_PX of the round's previous, failed attempt.
+
+    Args:
+        row: An attempt's ``trials.csv`` row.
+        previous: The row before it in the run (None for the first).
+    """
+    if int(row["success"]) or previous is None or previous["round"] != row["round"]:
+        return False
+    if int(previous["success"]):
+        return False
+    shift = np.hypot(float(row["u"]) - float(previous["u"]), float(row["v"]) - float(previous["v"]))
+    return bool(shift <= REPEAT_RADIUS_PX)
 
 
 def per_object(rows: list[dict]) -> list[dict]:

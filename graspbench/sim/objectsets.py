@@ -364,7 +364,7 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
             raise ObjectLoadError(f"{urdf}: lateral_friction is not a number") from None
     for geometry in root.iter("mesh"):
         file = geometry.get("filename", "")
-        if not _urdf_mesh_path(urdf, file).is_file():
+        if not urdf_mesh_path(urdf, file).is_file():
             raise ObjectLoadError(f"{urdf}: references a missing mesh '{file}'")
     for mass in root.iterfind(".//inertial/mass"):
         try:
@@ -379,7 +379,7 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
     collision = urdf_collision_mesh(urdf, root, scale)
     _, narrowest = _solid_measures(collision, urdf)
     collision_files = [
-        _urdf_mesh_path(urdf, g.get("filename", ""))
+        urdf_mesh_path(urdf, g.get("filename", ""))
         for g in root.iterfind(".//collision/geometry/mesh")
     ]
     spec = ObjectSpec(
@@ -398,7 +398,8 @@ def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> O
     return spec
 
 
-def _urdf_mesh_path(urdf: Path, filename: str) -> Path:
+def urdf_mesh_path(urdf: Path, filename: str) -> Path:
+    """A mesh a URDF names (``package://`` dropped), relative to the URDF's folder."""
     return urdf.parent / filename.removeprefix("package://")
 
 
@@ -448,7 +449,7 @@ def urdf_collision_mesh(
         return values
 
     if shape.tag == "mesh":
-        path = _urdf_mesh_path(urdf, shape.get("filename", ""))
+        path = urdf_mesh_path(urdf, shape.get("filename", ""))
         return load_mesh(path, numbers("scale", 3, "1 1 1")[0] * scale)
     if shape.tag == "box":
         return trimesh.creation.box(np.asarray(numbers("size", 3)) * scale)
@@ -493,12 +494,7 @@ def _folder_specs(folder: Path) -> tuple[ObjectSpec, ...]:
     if manifest.is_file():
         return read_manifest(manifest)
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (*MESH_SUFFIXES, ".urdf"))
-    urdf_meshes = {
-        _urdf_mesh_path(p, m.get("filename", "")).resolve()
-        for p in files
-        if p.suffix.lower() == ".urdf"
-        for m in _safe_meshes(p)
-    }
+    urdf_meshes = {m for p in files if p.suffix.lower() == ".urdf" for m in urdf_meshes_of(p)}
     specs = []
     for path in files:
         if path.suffix.lower() == ".urdf":
@@ -511,11 +507,13 @@ def _folder_specs(folder: Path) -> tuple[ObjectSpec, ...]:
     return tuple(specs)
 
 
-def _safe_meshes(urdf: Path):
+def urdf_meshes_of(urdf: Path) -> set[Path]:
+    """The resolved mesh files a URDF references (none if it cannot be parsed)."""
     try:
-        return list(ElementTree.parse(urdf).getroot().iter("mesh"))
+        meshes = list(ElementTree.parse(urdf).getroot().iter("mesh"))
     except (ElementTree.ParseError, OSError):
-        return []  # reported properly when the URDF itself is validated
+        return set()  # reported properly when the URDF itself is validated
+    return {urdf_mesh_path(urdf, m.get("filename", "")).resolve() for m in meshes}
 
 
 def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
@@ -550,15 +548,20 @@ def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
 
 
 def object_set_digest(name_or_folder: str | Path) -> str:
-    """A short hash of an object set's contents: its objects' descriptions and files.
+    """A short hash of an object set's files (its folder's, or the primitives' specs).
 
     Two installations whose digests differ build different scenes from the same seed (a
     run's ``config.json`` records it, so a replay can say why it cannot reproduce a run).
+    It reads the files once and validates nothing: the set was validated when it loaded.
+    Files a manifest takes from pybullet_data are covered by the recorded pybullet version.
     """
     digest = hashlib.sha256()
-    for spec in object_set(name_or_folder):
-        digest.update(repr(replace(spec, path=None, collision_path=None)).encode())
-        for file in (spec.path, spec.collision_path):
-            if file is not None and Path(file).is_file():
-                digest.update(Path(file).read_bytes())
+    key = str(name_or_folder)
+    if key == "primitives":
+        digest.update(repr(PRIMITIVES).encode())
+    else:
+        folder = objects_root() / key if key in SHIPPED_SETS else Path(key)
+        for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+            digest.update(path.relative_to(folder).as_posix().encode())
+            digest.update(path.read_bytes())
     return digest.hexdigest()[:DIGEST_CHARS]
