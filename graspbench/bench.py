@@ -1,28 +1,59 @@
-"""Performance benchmarks of the simulator, measured on the machine they run on.
+"""Performance benchmarks, measured on the machine they run on.
 
-Figures: physics steps per second, milliseconds per depth render, and milliseconds per
-complete isolated grasp attempt (scene build + settle + render + execute + re-render).
+Figures: one core's float32 arithmetic rate (the yardstick), physics steps per second,
+milliseconds per depth render and per complete isolated grasp attempt (scene build + settle
++ render + execute + re-render), labelling speed, planning time per grasp (CTPG), training
+images per second on one thread, and whole protocol runs. Each result gives its
+:class:`Figure` list; ``bench --json`` saves them with the platform and ``--baseline``
+sets them beside a saved run's (:func:`baseline_lines`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import statistics
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from graspbench.envs.planar_grasp import PlanarGraspEnv
+from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp, wrap_angle
 from graspbench.protocols.tables import plural
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX, Camera, CameraIntrinsics
 from graspbench.sim.gripper import Gripper
 from graspbench.sim.objectsets import object_set
 from graspbench.sim.scenes import build_scene
-from graspbench.sim.world import World
+from graspbench.sim.world import SOLVER_RESIDUAL_M_S, World
 
 DEFAULT_OBJECTS = "household"
 """Object set of the benchmark scenes."""
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One measured figure of a benchmark, as saved by ``bench --json``.
+
+    Attributes:
+        key: Stable identifier, the same from run to run for the same measurement.
+        value: The measurement, in ``unit``.
+        unit: Its unit (``steps/s``, ``ms``, ``images/s``, ...).
+        higher_is_better: True for a rate, False for a duration.
+    """
+
+    key: str
+    value: float
+    unit: str
+    higher_is_better: bool
+
+    def speedup(self, baseline: float) -> float:
+        """How many times faster than ``baseline`` (> 1: faster), whatever the unit."""
+        if self.higher_is_better:
+            return self.value / baseline if baseline else float("inf")
+        return baseline / self.value if self.value else float("inf")
 
 
 @dataclass(frozen=True)
@@ -40,6 +71,7 @@ class SimBenchResult:
         attempt_steps: Median physics steps per grasp execution.
         successes: Successful attempts among ``attempts``.
         attempts: Isolated attempts timed.
+        solver_residual: The solver's early-stopping threshold of every scene (m/s).
     """
 
     objects: str
@@ -52,16 +84,37 @@ class SimBenchResult:
     attempt_steps: float
     successes: int
     attempts: int
+    solver_residual: float = SOLVER_RESIDUAL_M_S
+
+    @property
+    def physics(self) -> str:
+        """The physics settings, when not the benchmark's defaults (key suffix, caption)."""
+        if self.solver_residual == SOLVER_RESIDUAL_M_S:
+            return ""
+        return f"solver_residual={self.solver_residual:g}"
 
     def lines(self) -> list[str]:
         """Human-readable report lines."""
+        settings = f", {self.physics}" if self.physics else ""
         return [
             f"physics: {self.steps_per_s:,.0f} steps/s "
-            f"({self.step_objects} {self.objects} objects + gripper)",
+            f"({self.step_objects} {self.objects} objects + gripper{settings})",
             f"depth render: {self.render_ms:.2f} ms at {self.image_size}x{self.image_size} px",
             f"isolated attempt: {self.attempt_ms:.1f} ms median "
             f"(reset {self.reset_ms:.1f} ms; {self.attempt_steps:.0f} steps per execution; "
             f"{self.successes}/{self.attempts} aimed grasps succeeded)",
+        ]
+
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        size = f"{self.image_size}px"
+        physics = f"/{self.physics}" if self.physics else ""
+        objects = f"{self.objects}/{self.step_objects}{physics}"
+        return [
+            Figure(f"physics/{objects}", self.steps_per_s, "steps/s", True),
+            Figure(f"render/{size}", self.render_ms, "ms", False),
+            Figure(f"attempt/{self.objects}/{size}{physics}", self.attempt_ms, "ms", False),
+            Figure(f"reset/{self.objects}/{size}{physics}", self.reset_ms, "ms", False),
         ]
 
 
@@ -70,10 +123,14 @@ def _median_ms(samples: list[float]) -> float:
 
 
 def bench_steps(
-    objects: str = DEFAULT_OBJECTS, n_steps: int = 2400, n_objects: int = 5, seed: int = 0
+    objects: str = DEFAULT_OBJECTS,
+    n_steps: int = 2400,
+    n_objects: int = 5,
+    seed: int = 0,
+    solver_residual: float = SOLVER_RESIDUAL_M_S,
 ) -> float:
     """Physics steps per second in a settled pile of ``n_objects`` with the gripper parked."""
-    world = World()
+    world = World(solver_residual=solver_residual)
     try:
         Gripper(world.p)
         build_scene(world, object_set(objects), "pile", n_objects, np.random.default_rng(seed))
@@ -129,6 +186,7 @@ def bench_attempts(
     attempts: int = 30,
     image_size: int = DEFAULT_IMAGE_SIZE_PX,
     seed: int = 0,
+    solver_residual: float = SOLVER_RESIDUAL_M_S,
 ) -> tuple[float, float, float, int]:
     """Time complete isolated attempts through the environment.
 
@@ -141,6 +199,7 @@ def bench_attempts(
         image_size=image_size,
         max_consecutive_failures=1,
         observation_keys=("depth", "segmentation"),
+        solver_residual=solver_residual,
     )
     attempt_s, reset_s, steps = [], [], []
     successes = 0
@@ -164,13 +223,18 @@ def bench_attempts(
 
 
 def bench_sim(
-    objects: str = DEFAULT_OBJECTS, image_size: int = DEFAULT_IMAGE_SIZE_PX, attempts: int = 30
+    objects: str = DEFAULT_OBJECTS,
+    image_size: int = DEFAULT_IMAGE_SIZE_PX,
+    attempts: int = 30,
+    solver_residual: float = SOLVER_RESIDUAL_M_S,
 ) -> SimBenchResult:
     """Run every simulator benchmark on one object set."""
     n_objects = 5
-    steps_per_s = bench_steps(objects, n_objects=n_objects)
+    steps_per_s = bench_steps(objects, n_objects=n_objects, solver_residual=solver_residual)
     render_ms = bench_render(objects, image_size)
-    attempt_ms, reset_ms, attempt_steps, successes = bench_attempts(objects, attempts, image_size)
+    attempt_ms, reset_ms, attempt_steps, successes = bench_attempts(
+        objects, attempts, image_size, solver_residual=solver_residual
+    )
     return SimBenchResult(
         objects=objects,
         steps_per_s=steps_per_s,
@@ -182,6 +246,7 @@ def bench_sim(
         attempt_steps=attempt_steps,
         successes=successes,
         attempts=attempts,
+        solver_residual=solver_residual,
     )
 
 
@@ -221,6 +286,14 @@ class LabellingBenchResult:
             f"{self.candidates / self.seconds:.0f} candidates/s, "
             f"{self.labels / self.seconds:.0f} labels/s, {self.images / self.seconds:.2f} images/s",
             f"labelling worker time: {stages}",
+        ]
+
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        key = f"labelling/{self.scenes}/{self.workers}w"
+        return [
+            Figure(f"{key}/executed", self.executed / self.seconds, "attempts/s", True),
+            Figure(f"{key}/labels", self.labels / self.seconds, "labels/s", True),
         ]
 
 
@@ -269,12 +342,26 @@ class PlannerBenchResult:
     image_size: int
     median_ms: float
     p95_ms: float
+    variant: str = ""
+
+    @property
+    def label(self) -> str:
+        """The planner's name with its variant (``mlgsl``, ``mlgsl channels_last``)."""
+        return f"{self.planner} {self.variant}".strip()
 
     def lines(self) -> list[str]:
         """Human-readable report lines."""
         return [
-            f"CTPG {self.planner}: {self.median_ms:.1f} ms median, {self.p95_ms:.1f} ms p95 "
+            f"CTPG {self.label}: {self.median_ms:.1f} ms median, {self.p95_ms:.1f} ms p95 "
             f"({self.calls} calls, {self.image_size} px)"
+        ]
+
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        key = f"ctpg/{self.label.replace(' ', '/')}/{self.image_size}px"
+        return [
+            Figure(f"{key}/median", self.median_ms, "ms", False),
+            Figure(f"{key}/p95", self.p95_ms, "ms", False),
         ]
 
 
@@ -284,15 +371,24 @@ def bench_planner(
     objects: str = DEFAULT_OBJECTS,
     image_size: int = DEFAULT_IMAGE_SIZE_PX,
     seed: int = 0,
+    options: dict | None = None,
 ) -> PlannerBenchResult:
     """Time ``plan`` on ``calls`` noisy isolated scenes, as the protocol runner times it.
+
+    Args:
+        planner: Planner name.
+        calls: Timed calls, one per scene.
+        objects: Object set of the scenes.
+        image_size: Square camera side (px).
+        seed: Seed of the first scene.
+        options: The planner's constructor options; they name the result's variant.
 
     Raises:
         PlannerError: An unknown planner or a bad checkpoint.
     """
     from graspbench.planners import Observation, load_planner
 
-    instance = load_planner(planner)
+    instance = load_planner(planner, options)
     env = PlanarGraspEnv(objects=objects, image_size=image_size, noise=True)
     rng = np.random.default_rng(seed)
     samples = []
@@ -311,6 +407,7 @@ def bench_planner(
         image_size=image_size,
         median_ms=_median_ms(samples),
         p95_ms=1000.0 * float(np.percentile(samples, 95)),
+        variant=" ".join(f"{k}={json.dumps(v)}" for k, v in sorted((options or {}).items())),
     )
 
 
@@ -326,6 +423,7 @@ class ProtocolBenchResult:
         units: Trials (isolated) or rounds (clutter-type) played.
         attempts: Grasp attempts made.
         seconds: Wall-clock time of ``run_protocol`` (s).
+        solver_residual: The override of the protocol's solver threshold (m/s), if any.
     """
 
     protocol: str
@@ -335,6 +433,7 @@ class ProtocolBenchResult:
     units: int
     attempts: int
     seconds: float
+    solver_residual: float | None = None
 
     def lines(self) -> list[str]:
         """Human-readable report lines."""
@@ -350,9 +449,23 @@ class ProtocolBenchResult:
             f"({self.units} units, {self.attempts} attempts in {self.seconds:.1f} s)"
         ]
 
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        physics = (
+            "" if self.solver_residual is None else f"/solver_residual={self.solver_residual:g}"
+        )
+        key = f"protocol/{self.protocol}/{self.planner}/{self.workers}w/{self.units}{physics}"
+        if self.kind == "isolated":
+            return [Figure(key, self.units / self.seconds, "trials/s", True)]
+        return [Figure(key, 60 * self.units / self.seconds, "rounds/min", True)]
+
 
 def bench_protocol(
-    protocol: str, planner: str = "random", workers: int = 1, units: int | None = None
+    protocol: str,
+    planner: str = "random",
+    workers: int = 1,
+    units: int | None = None,
+    solver_residual: float | None = None,
 ) -> ProtocolBenchResult:
     """Run a protocol into a throw-away folder and time it as a user's run would take.
 
@@ -361,6 +474,7 @@ def bench_protocol(
         planner: Planner name.
         workers: Worker processes.
         units: Override the trials per object (isolated) or the rounds (clutter-type).
+        solver_residual: Override the protocol's solver threshold (m/s).
     """
     import csv
     import tempfile
@@ -373,6 +487,7 @@ def bench_protocol(
     if units is not None:
         key = "trials_per_object" if spec.kind == "isolated" else "rounds"
         spec = spec.with_overrides(**{key: units})
+    spec = spec.with_overrides(solver_residual=solver_residual)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         run_protocol(spec, planner, Path(folder), workers, progress=False)
@@ -387,4 +502,288 @@ def bench_protocol(
         units=len({row["round"] for row in rows}),
         attempts=len(rows),
         seconds=seconds,
+        solver_residual=solver_residual,
     )
+
+
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run the block on one torch thread, then restore the thread count."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+TRAINING_BENCH_RUNS = (("fcn", "mlgsl", 2), ("ggcnn2", "imgmse", 16))
+"""(architecture, loss, labels per image) of the timed training steps: the shipped two."""
+LABEL_JITTER_PX = 3
+"""Spread of the benchmark's labels around the aimed grasp (px)."""
+
+
+@dataclass(frozen=True)
+class TrainingBenchResult:
+    """Speed of one optimiser step of a grasp network on one CPU thread.
+
+    Attributes:
+        arch: Network.
+        loss: Loss.
+        labels_per_image: K labels per image.
+        channels_last: Whether the network ran channels-last.
+        batch: Images per step.
+        image_size: Square image side (px).
+        steps: Timed steps (after two untimed ones).
+        step_ms: Median milliseconds per step (forward, loss, backward, Adam).
+    """
+
+    arch: str
+    loss: str
+    labels_per_image: int
+    channels_last: bool
+    batch: int
+    image_size: int
+    steps: int
+    step_ms: float
+
+    @property
+    def images_per_s(self) -> float:
+        """Training images per second on the one thread."""
+        return 1000.0 * self.batch / self.step_ms
+
+    @property
+    def layout(self) -> str:
+        """``channels-last`` or ``default`` memory layout."""
+        return "channels-last" if self.channels_last else "default"
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        return [
+            f"training {self.arch} {self.loss} K={self.labels_per_image}, {self.layout}: "
+            f"{self.images_per_s:.1f} images/s on 1 thread ({self.step_ms:.0f} ms per step "
+            f"of {self.batch} images at {self.image_size} px, median of {self.steps})"
+        ]
+
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        key = f"training/{self.arch}/{self.loss}/{self.layout}/{self.image_size}px"
+        return [Figure(key, self.images_per_s, "images/s", True)]
+
+
+def bench_training(
+    arch: str,
+    loss: str,
+    labels_per_image: int,
+    channels_last: bool = True,
+    batch: int = 16,
+    steps: int = 5,
+    image_size: int = DEFAULT_IMAGE_SIZE_PX,
+    seed: int = 0,
+) -> TrainingBenchResult:
+    """Time the optimiser step of ``graspbench train`` on one thread.
+
+    The batch is ``batch`` depth images of isolated household scenes, each with
+    ``labels_per_image`` labels around its aimed grasp; loading and augmentation are left
+    out (0.1 ms per image, against tens of milliseconds of network work).
+    """
+    import torch
+
+    from graspbench.learning.losses import LossWeights, loss_function
+    from graspbench.learning.models import build_model, network_input
+
+    rng = np.random.default_rng(seed)
+    env = PlanarGraspEnv(
+        objects=DEFAULT_OBJECTS, image_size=image_size, observation_keys=("depth", "segmentation")
+    )
+    depths, labels = [], []
+    try:
+        for i in range(batch):
+            obs, _ = env.reset(seed=seed + i)
+            grasp = aimed_grasp(obs["segmentation"], env.scene.camera)
+            row = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
+            jitter = rng.uniform(-LABEL_JITTER_PX, LABEL_JITTER_PX, (labels_per_image, 2))
+            rows = np.repeat(row[None], labels_per_image, axis=0)
+            rows[:, :2] = np.clip(rows[:, :2] + jitter, 0, image_size - 1)
+            depths.append(obs["depth"])
+            labels.append(rows)
+    finally:
+        env.close()
+    with one_torch_thread():
+        torch.manual_seed(seed)
+        model = build_model(arch, init="kaiming", channels_last=channels_last).train()
+        optimiser = torch.optim.Adam(model.parameters())
+        loss_fn = loss_function(loss)
+        weights = LossWeights()
+        depth = torch.from_numpy(np.stack(depths))[:, None]
+        label_tensor = torch.from_numpy(np.stack(labels))
+        mask = torch.ones(label_tensor.shape[:2], dtype=torch.bool)
+
+        def step() -> None:
+            value = loss_fn(model(network_input(model, depth)), label_tensor, mask, weights)
+            optimiser.zero_grad()
+            value.backward()
+            optimiser.step()
+
+        samples = []
+        for i in range(steps + 2):
+            start = time.perf_counter()
+            step()
+            if i >= 2:
+                samples.append(time.perf_counter() - start)
+    return TrainingBenchResult(
+        arch=arch,
+        loss=loss,
+        labels_per_image=labels_per_image,
+        channels_last=channels_last,
+        batch=batch,
+        image_size=image_size,
+        steps=steps,
+        step_ms=_median_ms(samples),
+    )
+
+
+BENCH_FORMAT = 1
+"""Version of the ``bench --json`` file layout."""
+
+
+def bench_report(figures: list[Figure], settings: dict) -> dict:
+    """The ``bench --json`` document: platform, versions, settings and figures."""
+    import datetime
+
+    from graspbench import __version__
+    from graspbench.determinism import platform_fingerprint
+
+    return {
+        "format": BENCH_FORMAT,
+        "graspbench": __version__,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "platform": platform_fingerprint(),
+        "settings": settings,
+        "figures": [
+            {"key": f.key, "value": f.value, "unit": f.unit, "higher_is_better": f.higher_is_better}
+            for f in figures
+        ],
+    }
+
+
+def save_bench_report(path, figures: list[Figure], settings: dict) -> None:
+    """Write :func:`bench_report` to ``path`` as JSON (replaced only once complete)."""
+    from graspbench.outputs import replaced_on_success
+
+    with replaced_on_success(path) as partial:
+        partial.write_text(json.dumps(bench_report(figures, settings), indent=1) + "\n")
+
+
+class BenchFileError(GraspbenchError, ValueError):
+    """A ``--baseline`` file that is missing or not a ``bench --json`` file."""
+
+
+def load_bench_report(path) -> dict:
+    """A saved ``bench --json`` document, its figures as :class:`Figure` under ``figures``.
+
+    Raises:
+        BenchFileError: Missing, unreadable, or not a format-BENCH_FORMAT bench file.
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        document = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise BenchFileError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BenchFileError(f"{path}: not a JSON file ({exc.__class__.__name__})") from None
+    if not isinstance(document, dict) or document.get("format") != BENCH_FORMAT:
+        raise BenchFileError(f"{path}: not a format-{BENCH_FORMAT} 'graspbench bench --json' file")
+    try:
+        document["figures"] = [
+            Figure(str(f["key"]), float(f["value"]), str(f["unit"]), bool(f["higher_is_better"]))
+            for f in document["figures"]
+        ]
+    except (KeyError, TypeError, ValueError):
+        raise BenchFileError(
+            f"{path}: its figures lack key, value, unit or higher_is_better"
+        ) from None
+    return document
+
+
+def baseline_lines(figures: list[Figure], baseline: dict) -> list[str]:
+    """Each figure beside the baseline's figure of the same key, with the speed-up.
+
+    The speed-up is > 1 where this run is faster (a higher rate or a shorter time).
+    """
+    from graspbench.determinism import describe_difference, platform_fingerprint
+
+    here = platform_fingerprint()
+    there = baseline.get("platform") or {}
+    lines = [
+        f"baseline: graspbench {baseline.get('graspbench', '?')} of {baseline.get('date', '?')}"
+    ]
+    if there.get("key") != here["key"]:
+        lines.append(f"  another platform: {describe_difference(here, there)}")
+    old = {f.key: f for f in baseline["figures"]}
+    width = max((len(f.key) for f in figures), default=0)
+    for figure in figures:
+        before = old.get(figure.key)
+        now = f"{figure.value:,.2f} {figure.unit}"
+        if before is None or before.unit != figure.unit:
+            lines.append(f"  {figure.key:<{width}}  {now:>22}  (not in the baseline)")
+            continue
+        then = f"{before.value:,.2f} {before.unit}"
+        lines.append(
+            f"  {figure.key:<{width}}  {now:>22}  baseline {then:>22}  "
+            f"x{figure.speedup(before.value):.2f}"
+        )
+    missing = [key for key in old if key not in {f.key for f in figures}]
+    if missing:
+        lines.append(f"  not measured this time: {', '.join(missing)}")
+    return lines
+
+
+MATMUL_SIDE = 1024
+"""Side of the square float32 matrices whose product measures one core's arithmetic rate."""
+
+
+@dataclass(frozen=True)
+class CPUBenchResult:
+    """One CPU thread's float32 arithmetic rate, the yardstick of the network figures.
+
+    Attributes:
+        gflops: Billions of floating-point operations per second of a 1024 x 1024 matrix
+            product on one torch thread (the median of ``repeats``).
+        repeats: Timed products.
+    """
+
+    gflops: float
+    repeats: int
+
+    def lines(self) -> list[str]:
+        """Human-readable report lines."""
+        return [
+            f"cpu: {self.gflops:.1f} GFLOP/s float32 on 1 thread "
+            f"({MATMUL_SIDE} x {MATMUL_SIDE} matrix product, median of {self.repeats})"
+        ]
+
+    def figures(self) -> list[Figure]:
+        """The figures ``bench --json`` saves."""
+        return [Figure("cpu/matmul/1thread", self.gflops, "GFLOP/s", True)]
+
+
+def bench_cpu(repeats: int = 10, seed: int = 0) -> CPUBenchResult:
+    """Time a float32 matrix product on one torch thread."""
+    import torch
+
+    generator = torch.Generator().manual_seed(seed)
+    a = torch.rand(MATMUL_SIDE, MATMUL_SIDE, generator=generator)
+    b = torch.rand(MATMUL_SIDE, MATMUL_SIDE, generator=generator)
+    with one_torch_thread():
+        a @ b
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            a @ b
+            samples.append(time.perf_counter() - start)
+    return CPUBenchResult(2 * MATMUL_SIDE**3 / statistics.median(samples) / 1e9, repeats)

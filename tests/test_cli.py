@@ -10,24 +10,84 @@ def test_version(run_cli):
     assert result.returncode == 0 and result.stdout.startswith("graspbench ")
 
 
-def test_bench_prints_measured_figures():
+def test_bench_prints_measured_figures_and_compares_them_with_a_saved_run(tmp_path):
+    saved = tmp_path / "bench.json"
     result = run_process(
         "bench",
         *("--attempts", "2", "--image-size", "32", "--label-images", "2", "--workers", "1"),
-        *("--planners", "random,mlgsl", "--plan-calls", "3"),
-        *("--protocols", "ci_clutter", "--protocol-units", "1"),
+        *("--planners", "random,mlgsl:channels_last=true", "--plan-calls", "3"),
+        *("--train-steps", "1", "--protocols", "ci_clutter", "--protocol-units", "1"),
+        *("--json", saved),
     )
     assert result.returncode == 0, result.stderr
-    lines = result.stdout.splitlines()
-    assert len(lines) == 9 and lines[0].startswith("physics: ")
+    cpu, *lines = result.stdout.splitlines()
+    assert cpu.startswith("cpu: ") and "GFLOP/s float32 on 1 thread" in cpu
+    assert len(lines) == 14 and lines[0].startswith("physics: ")
     assert "ms at 32x32 px" in lines[1] and "/2 aimed grasps" in lines[2]
     assert "labelling (isolated, 2 images, 1 worker)" in lines[3] and "attempts/s" in lines[3]
     assert lines[5].startswith("CTPG random: ") and "(3 calls, 32 px)" in lines[5]
-    assert lines[6].startswith("CTPG mlgsl: ")
-    assert lines[7].startswith("protocol ci_clutter with random, 1 worker: ")
-    assert "rounds/min" in lines[7] and "(1 units, " in lines[7]
-    assert lines[8].startswith("protocol ci_clutter with random, 2 workers: ")
+    assert lines[6].startswith("CTPG mlgsl channels_last=true: ")
+    assert lines[7].startswith("training fcn mlgsl K=2, default: ") and "images/s" in lines[7]
+    assert lines[8].startswith("training fcn mlgsl K=2, channels-last: ")
+    assert lines[10].startswith("training ggcnn2 imgmse K=16, channels-last: ")
+    assert lines[11].startswith("protocol ci_clutter with random, 1 worker: ")
+    assert "rounds/min" in lines[11] and "(1 units, " in lines[11]
+    assert lines[12].startswith("protocol ci_clutter with random, 2 workers: ")
+    assert lines[13] == f"figures written to {saved}"
     assert result.stderr == ""  # PyBullet's banners are kept out of the output
+
+    from graspbench.bench import load_bench_report
+
+    document = load_bench_report(saved)
+    assert len(document["platform"]["key"]) == 12 and document["settings"]["train_steps"] == 1
+    keys = [figure.key for figure in document["figures"]]
+    assert "physics/household/5" in keys and "ctpg/mlgsl/channels_last=true/32px/median" in keys
+    assert "training/ggcnn2/imgmse/channels-last/32px" in keys and len(keys) == len(set(keys))
+    assert all(figure.value > 0 for figure in document["figures"])
+
+    again = run_process(
+        "bench", *("--attempts", "1", "--image-size", "32", "--label-images", "0"),
+        *("--planners", "random", "--plan-calls", "2", "--train-steps", "0"),
+        *("--protocols", "", "--baseline", saved),
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    tail = again.stdout.splitlines()[5:]
+    assert tail[0].startswith("baseline: graspbench ")
+    compared = {line.split()[0]: line for line in tail[1:] if "baseline " in line}
+    assert set(compared) == {
+        "cpu/matmul/1thread", "physics/household/5", "render/32px", "attempt/household/32px",
+        "reset/household/32px", "ctpg/random/32px/median", "ctpg/random/32px/p95",
+    }  # fmt: skip
+    assert all(line.split()[-1].startswith("x") for line in compared.values())
+    assert tail[-1].startswith("  not measured this time: labelling/isolated/1w/executed")
+
+
+def test_figure_speedup_reads_rates_and_durations_the_right_way():
+    from graspbench.bench import Figure
+
+    assert Figure("a", 200.0, "steps/s", True).speedup(100.0) == 2.0
+    assert Figure("b", 5.0, "ms", False).speedup(10.0) == 2.0
+    assert Figure("c", 20.0, "ms", False).speedup(10.0) == 0.5
+
+
+@pytest.mark.parametrize(
+    "content,message",
+    [
+        (None, "no such file"),
+        ("not json", "not a JSON file"),
+        ('{"format": 7}', "not a format-1 'graspbench bench --json' file"),
+        ('{"format": 1, "figures": [{"key": "x"}]}', "its figures lack key, value"),
+    ],
+)
+def test_a_bad_baseline_is_a_one_line_error_before_anything_runs(
+    tmp_path, run_cli, content, message
+):
+    path = tmp_path / "base.json"
+    if content is not None:
+        path.write_text(content)
+    result = run_cli("bench", "--baseline", path)
+    assert result.returncode == 2 and message in result.stderr
+    assert result.stderr.count("\n") == 1 and result.stdout == ""
 
 
 @pytest.mark.parametrize(

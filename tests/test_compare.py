@@ -1,6 +1,7 @@
 """Paired comparisons, their statistics, the run summary and the progress lines."""
 
 import io
+import json
 import math
 
 import pytest
@@ -69,6 +70,8 @@ def runs(tmp_path_factory):
         run_protocol(isolated, planner, folder / f"iso-{label}", progress=False)
         run_protocol(clutter, planner, folder / f"clutter-{label}", progress=False)
     run_protocol(isolated.with_overrides(seed=9), "random", folder / "iso-seed9", progress=False)
+    coarse = isolated.with_overrides(solver_residual=1e-3)
+    run_protocol(coarse, "random", folder / "iso-coarse-solver", progress=False)
     return folder
 
 
@@ -120,12 +123,26 @@ def test_runs_of_different_protocols_or_seeds_are_not_paired(runs):
         paired_comparison(runs / "iso-random", runs / "clutter-random")
 
 
+def test_runs_that_differ_in_physics_only_are_paired_and_say_so(runs):
+    c = paired_comparison(runs / "iso-random", runs / "iso-coarse-solver")
+    assert c.kind == "isolated" and c.units == len(read_trials(runs / "iso-random"))
+    assert c.physics == "solver_residual 1e-07 vs 0.001"
+    assert c.describe()[0].endswith(": solver_residual 1e-07 vs 0.001")
+    config = json.loads((runs / "iso-coarse-solver" / "config.json").read_text())
+    assert config["protocol"]["solver_residual"] == 1e-3
+    default = json.loads((runs / "iso-random" / "config.json").read_text())
+    assert "solver_residual" not in default["protocol"]  # older configs keep matching
+    assert paired_comparison(runs / "iso-random", runs / "iso-random").physics == ""
+
+
 def test_overrides_that_do_not_apply_to_the_kind_are_refused():
     with pytest.raises(ProtocolError, match="--trials does not apply"):
         load_protocol("clutter").with_overrides(trials_per_object=3)
     with pytest.raises(ProtocolError, match="--rounds does not apply"):
         load_protocol("isolated").with_overrides(rounds=3)
     assert load_protocol("isolated").with_overrides(trials_per_object=2).trials_per_object == 2
+    with pytest.raises(ProtocolError, match=r"solver_residual must be in \(0, 1\)"):
+        load_protocol("isolated").with_overrides(solver_residual=2.0)
 
 
 def test_summary_is_an_aligned_table_in_percent(runs):

@@ -201,3 +201,115 @@ def test_egad_set_carries_its_grid_cells():
         assert max(extents) == pytest.approx(MAX_OPENING_M, rel=0.02) or min(
             extents
         ) == pytest.approx(0.8 * MAX_OPENING_M, rel=0.02)
+
+
+EVALUATION_SETS = ("household", "adversarial", "egad", "vgn-pile", "vgn-packed")
+"""The sets protocols evaluate on: no training object may be one of their objects."""
+TRAINING_PREFIXES = ("pile_", "packed_")
+"""The prefixes ``vgn-train``'s import gave its two sources' objects."""
+
+
+def _source_name(name: str) -> str:
+    for prefix in TRAINING_PREFIXES:
+        if name.startswith(prefix):
+            return name[len(prefix) :]
+    return name
+
+
+def _file_hash(path: str) -> str:
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_vgn_training_objects_are_no_evaluation_object():
+    training = object_set("vgn-train")
+    assert len(training) >= 400  # pile/train 303 + packed/train 114, less any left out
+    assert {spec.name[: spec.name.index("_") + 1] for spec in training} == set(TRAINING_PREFIXES)
+    names = {_source_name(spec.name) for spec in training}
+    meshes = {_file_hash(spec.path) for spec in training}
+    for set_name in EVALUATION_SETS:
+        evaluation = object_set(set_name)
+        assert not meshes & {_file_hash(spec.path) for spec in evaluation}, set_name
+        # VGN names its scans; graspbench's own recipe sets reuse common nouns (its
+        # procedural banana is no YCB banana), so names are compared within VGN's sets.
+        if set_name.startswith("vgn-"):
+            assert not names & {spec.name for spec in evaluation}, set_name
+
+
+def _shape_key(spec) -> tuple:
+    """A scale-free description of a mesh: face count and extents over the largest."""
+    from graspbench.assets.meshes import load_mesh
+
+    mesh = load_mesh(spec.path, spec.scale)
+    extents = np.sort(mesh.extents) / max(mesh.extents)
+    return len(mesh.faces), *np.round(extents, 3)
+
+
+@pytest.mark.slow
+def test_vgn_training_shapes_are_no_evaluation_shape_at_any_scale():
+    training = {_shape_key(spec) for spec in object_set("vgn-train")}
+    for set_name in EVALUATION_SETS:
+        evaluation = {_shape_key(spec): spec.name for spec in object_set(set_name)}
+        shared = [name for key, name in evaluation.items() if key in training]
+        assert not shared, f"{set_name}: {shared}"
+
+
+GRID_OBJECTS = ("A0", "A1", "B0")
+"""EGAD objects of the tiny grid set: two rows, two columns, one empty cell."""
+
+
+@pytest.fixture
+def tiny_egad(tmp_path):
+    """A folder set of three EGAD objects, with their manifest rows and grid columns."""
+    folder = tmp_path / "egad3"
+    folder.mkdir()
+    source = objects_root() / "egad"
+    with open(source / "manifest.csv", newline="") as handle:
+        reader = csv.DictReader(handle)
+        fields = reader.fieldnames
+        rows = [row for row in reader if row["name"] in GRID_OBJECTS]
+    for row in rows:
+        for column in ("visual", "collision", "urdf"):
+            if row[column]:
+                (folder / row[column]).write_bytes((source / row[column]).read_bytes())
+    with open(folder / "manifest.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    return folder
+
+
+def test_the_grid_picture_is_drawn_for_a_run_beside_its_ceiling(tiny_egad, tmp_path, run_cli):
+    from graspbench.protocols.ceiling import measure_ceiling
+    from graspbench.protocols.compare import grid_of
+    from graspbench.protocols.runner import run_protocol
+
+    protocol = load_protocol("egad").with_overrides(objects=str(tiny_egad), trials_per_object=2)
+    run_protocol(protocol, "random", tmp_path / "run", progress=False)
+    measure_ceiling(protocol, tmp_path / "ceiling", candidates=6, progress=False)
+    run = grid_of(tmp_path / "run", "difficulty", "complexity")
+    ceiling = grid_of(tmp_path / "ceiling", "difficulty", "complexity")
+    for tally in (run, ceiling):
+        assert set(tally) == {
+            ("A", "0"), ("A", "1"), ("B", "0"), ("A", "all"), ("B", "all"),
+            ("all", "0"), ("all", "1"), ("all", "all"),
+        }  # fmt: skip
+        assert all(tried == 2 for key, (_, tried) in tally.items() if "all" not in key)
+        assert tally[("all", "all")][1] == 6
+    picture = tmp_path / "grid.png"
+    result = run_cli(
+        "report", tmp_path / "run", tmp_path / "ceiling",
+        "--grid", "difficulty", "complexity", "--grid-picture", picture,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert f"{tmp_path / 'ceiling'}: successes/attempts by difficulty x complexity" in result.stdout
+    assert "| B | " in result.stdout and f"grid picture written to {picture}" in result.stdout
+    from PIL import Image
+
+    with Image.open(picture) as image:
+        width, height = image.size
+    assert image.format == "PNG" and width > 2 * height  # two panels side by side
+    refused = run_cli("report", tmp_path / "run", "--grid-picture", picture)
+    assert refused.returncode == 2 and "--grid-picture needs --grid" in refused.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 import torch
 
 from graspbench.learning.checkpoint import forward_maps, load_checkpoint, save_checkpoint
-from graspbench.learning.config import CheckpointError, TrainArgs
+from graspbench.learning.config import CheckpointError, TrainArgs, TrainingError
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import (
@@ -19,7 +20,13 @@ from graspbench.learning.losses import (
     dense_targets,
     loss_function,
 )
-from graspbench.learning.models import build_model, count_parameters, preprocess
+from graspbench.learning.models import (
+    build_model,
+    count_parameters,
+    input_memory_format,
+    preprocess,
+    table_depth,
+)
 from graspbench.learning.train import train
 from graspbench.planners import Observation, PlannerError, load_planner
 from graspbench.planners.selection import GraspMaps, peak_pixels, select_grasps
@@ -297,8 +304,12 @@ def test_train_evaluate_and_show_from_the_command_line(tmp_path, small_dataset, 
     )  # fmt: skip
     assert trained.returncode == 0, trained.stderr
     assert "val Top-1" in trained.stdout and "physical Top-1" in trained.stdout and out.exists()
-    _, meta = load_checkpoint(out)
+    model, meta = load_checkpoint(out)
     assert meta["metrics"]["selected_by"] == "val_physical_top1"
+    # trained channels-last, so loaded channels-last unless asked otherwise
+    assert meta["channels_last"] is True and input_memory_format(model) == torch.channels_last
+    reference, _ = load_checkpoint(out, channels_last=False)
+    assert input_memory_format(reference) == torch.contiguous_format
     assert 0.0 <= meta["metrics"]["val_physical_top1"] <= 1.0
     assert meta["training"]["width_weight"] == 10.0
     evaluated = run_cli(
@@ -376,3 +387,70 @@ def test_a_checkpoint_of_another_architecture_is_refused_by_name(tmp_path):
     argv = ["run", "--planner", "ggcnn2", "--model", str(path), "--protocol", "ci"]
     assert main([*argv, "--out", str(tmp_path / "run")]) == 2
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("size", [(1, 16384), (4, 1000), (3, 17), (2, 11), (1, 1)])
+def test_table_depth_is_torch_quantile_bit_for_bit(size):
+    generator = torch.Generator().manual_seed(sum(size))
+    for flat in (
+        torch.rand(size, generator=generator),
+        (0.7 - 0.05 * torch.rand(size, generator=generator)).round(decimals=3),  # many ties
+    ):
+        assert torch.equal(table_depth(flat), torch.quantile(flat, 0.9, dim=1))
+
+
+@pytest.mark.parametrize("name", ["mlgsl", "ggcnn2"])
+def test_channels_last_plans_the_reference_grasps(name):
+    """The fast layout picks the same pixels, with angle and width equal to float rounding."""
+    from graspbench.envs.planar_grasp import PlanarGraspEnv
+
+    shipped = load_planner(name)
+    assert input_memory_format(shipped.model) == torch.contiguous_format  # predates the key
+    fast = load_planner(name, {"channels_last": True})
+    assert input_memory_format(fast.model) == torch.channels_last
+    env = PlanarGraspEnv(objects="household", noise=True)
+    try:
+        for seed in range(3):
+            obs, info = env.reset(seed=seed)
+            observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+            expected = shipped.plan(observation, np.random.default_rng(0))
+            got = fast.plan(observation, np.random.default_rng(0))
+            assert [(g.u, g.v) for g in got] == [(g.u, g.v) for g in expected]
+            for a, b in zip(got, expected, strict=True):
+                assert a.angle == pytest.approx(b.angle, abs=1e-5)
+                assert a.width == pytest.approx(b.width, rel=1e-5)
+                assert a.quality == pytest.approx(b.quality, abs=1e-6)
+    finally:
+        env.close()
+
+
+def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path, small_dataset):
+    settings = dict(
+        data=small_dataset, arch="fcn", loss="mlgsl", epochs=8, batch_size=4, lr=3e-3,
+        val_fraction=0.25, threads=1,
+    )  # fmt: skip
+    full = train(TrainArgs(out=tmp_path / "full.pt", **settings), progress=False)
+    assert full.meta["epochs_run"] == 8
+    with open(tmp_path / "full.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    patience = 2
+    best_epoch, expected = 0, len(rows)
+    for row in rows:  # the rule, applied to the full run's log
+        epoch = int(row["epoch"])
+        best_epoch = epoch if row["best"] == "1" else best_epoch
+        if epoch - best_epoch >= patience:
+            expected = epoch
+            break
+    stopped = train(
+        TrainArgs(out=tmp_path / "stopped.pt", patience=patience, **settings), progress=False
+    )
+    assert expected < settings["epochs"]  # the case stops early (its score peaks at epoch 1)
+    assert stopped.meta["epochs_run"] == expected
+    with open(tmp_path / "stopped.csv", newline="") as handle:
+        kept = list(csv.DictReader(handle))
+    drop = ("seconds",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in kept] == [
+        {k: v for k, v in r.items() if k not in drop} for r in rows[:expected]
+    ]
+    with pytest.raises(TrainingError, match="patience must be at least 1"):
+        TrainArgs(data=".", out="x.pt", patience=0)

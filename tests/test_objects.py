@@ -244,6 +244,18 @@ def test_cli_lists_a_set(run_cli):
     assert result.stdout.split() == [s.name for s in object_set("adversarial")]
 
 
+def test_cli_lists_every_set_with_its_size(run_cli):
+    from graspbench.sim.objectsets import SET_NAMES
+
+    result = run_cli("objects", "list")
+    assert result.returncode == 0, result.stderr
+    listed = {line.split()[0]: int(line.split()[1]) for line in result.stdout.splitlines()}
+    assert list(listed) == list(SET_NAMES)
+    for name in ("adversarial", "vgn-train"):
+        assert listed[name] == len(object_set(name))
+    assert "vgn-train" in result.stdout and "imported (objects import)" in result.stdout
+
+
 def test_cli_bad_folder_is_one_line_and_exit_2(tmp_path, run_cli):
     (tmp_path / "empty.stl").write_bytes(b"")
     result = run_cli("objects", "check", str(tmp_path))

@@ -7,7 +7,7 @@ that a plain folder of meshes given as an object set is decomposed once and cach
 
 BUILT_SETS = ("household", "adversarial", "train")
 """Shipped sets generated from graspbench's recipes (``objects build``)."""
-IMPORTED_SETS = ("egad", "vgn-pile", "vgn-packed")
+IMPORTED_SETS = ("egad", "vgn-pile", "vgn-packed", "vgn-train")
 """Shipped sets imported from the field's published meshes (``objects import``)."""
 SCALE_RULES = ("none", "egad")
 """How ``objects import`` sizes a mesh after its unit scale (see ``importer.egad_scale``)."""

@@ -3,45 +3,77 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from graspbench.cli.options import (
-    add_workers,
-    positive,
-)
+from graspbench.cli.options import add_workers, names, planner_option, positive, positive_float
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
+from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
 BENCH_PROTOCOL_WORKERS = (1, 2)
 """Worker counts the benchmark times each protocol with."""
+DEFAULT_BENCH_PLANNERS = "random,mlgsl,mlgsl:channels_last=true,ggcnn2,ggcnn2:channels_last=true"
+"""The shipped planners, the learned ones in their checkpoints' layout and channels-last."""
+
+
+def _planner_spec(text: str) -> tuple[str, dict]:
+    """``NAME[:KEY=VALUE...]`` -> the planner's name and its constructor options."""
+    name, *pairs = text.split(":")
+    return name, dict(planner_option(pair) for pair in pairs)
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from graspbench.bench import bench_sim
+    from graspbench import bench
 
-    result = bench_sim(objects=args.objects, image_size=args.image_size, attempts=args.attempts)
-    for line in result.lines():
-        print(line)
+    baseline = bench.load_bench_report(args.baseline) if args.baseline else None
+    figures: list[bench.Figure] = []
+
+    def report(result) -> None:
+        print(*result.lines(), sep="\n", flush=True)
+        figures.extend(result.figures())
+
+    report(bench.bench_cpu())
+    residual = args.solver_residual or SOLVER_RESIDUAL_M_S
+    report(bench.bench_sim(args.objects, args.image_size, args.attempts, residual))
     if args.label_images:
-        from graspbench.bench import bench_labelling
-
-        for line in bench_labelling(args.label_images, args.workers, args.label_scenes).lines():
-            print(line)
-    for planner in filter(None, args.planners.split(",")):
-        from graspbench.bench import bench_planner
-
-        planned = bench_planner(planner, args.plan_calls, args.objects, args.image_size)
-        print(*planned.lines(), sep="\n")
-    for protocol in filter(None, args.protocols.split(",")):
-        from graspbench.bench import bench_protocol
-
+        report(bench.bench_labelling(args.label_images, args.workers, args.label_scenes))
+    for name, options in map(_planner_spec, names(args.planners)):
+        report(
+            bench.bench_planner(
+                name, args.plan_calls, args.objects, args.image_size, options=options
+            )
+        )
+    if args.train_steps:
+        for arch, loss, k in bench.TRAINING_BENCH_RUNS:
+            for channels_last in (False, True):
+                report(
+                    bench.bench_training(
+                        arch, loss, k, channels_last, steps=args.train_steps,
+                        image_size=args.image_size,
+                    )
+                )  # fmt: skip
+    for protocol in names(args.protocols):
         for workers in BENCH_PROTOCOL_WORKERS:
-            timed = bench_protocol(protocol, args.protocol_planner, workers, args.protocol_units)
-            print(*timed.lines(), sep="\n")
+            report(
+                bench.bench_protocol(
+                    protocol, args.protocol_planner, workers, args.protocol_units,
+                    args.solver_residual,
+                )
+            )  # fmt: skip
+    if args.json:
+        settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        settings.pop("handler", None)
+        bench.save_bench_report(args.json, figures, settings)
+        print(f"figures written to {args.json}")
+    if baseline is not None:
+        print(*bench.baseline_lines(figures, baseline), sep="\n")
     return 0
 
 
 def register(commands) -> None:
     """Add this command's parser to the ``graspbench`` subcommands."""
-    bench = commands.add_parser("bench", help="measure simulator speed on this machine")
+    bench = commands.add_parser(
+        "bench", help="measure simulation, labelling, planning and training speed on this machine"
+    )
     bench.add_argument(
         "--image-size",
         type=positive(2),
@@ -76,14 +108,41 @@ def register(commands) -> None:
     add_workers(bench, default=2, what="worker processes of the labelling benchmark")
     bench.add_argument(
         "--planners",
-        default="random,mlgsl,ggcnn2",
-        help="comma-separated planners whose CTPG is timed ('' skips; default: %(default)s)",
+        default=DEFAULT_BENCH_PLANNERS,
+        help="comma-separated planners whose CTPG is timed, each NAME or "
+        "NAME:KEY=VALUE[:KEY=VALUE] with constructor options ('' skips; default: %(default)s)",
     )
     bench.add_argument(
         "--plan-calls",
         type=positive(1),
         default=100,
         help="plan calls timed per planner, one per isolated scene (default: %(default)s)",
+    )
+    bench.add_argument(
+        "--solver-residual",
+        type=positive_float,
+        metavar="M_S",
+        help="time the physics, the attempts and the protocols with this solver threshold "
+        "(m/s; default: PyBullet's 1e-7, the protocols' own)",
+    )
+    bench.add_argument(
+        "--train-steps",
+        type=positive(0),
+        default=5,
+        help="optimiser steps timed per network and memory layout, after two untimed ones "
+        "(default: %(default)s; 0 skips)",
+    )
+    bench.add_argument(
+        "--json",
+        type=Path,
+        metavar="OUT",
+        help="also save the figures, with the platform and the settings, to this JSON file",
+    )
+    bench.add_argument(
+        "--baseline",
+        type=Path,
+        metavar="FILE",
+        help="a file saved by --json: print each figure beside its saved one, as a speed-up",
     )
     bench.add_argument(
         "--protocols",

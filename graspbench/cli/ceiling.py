@@ -11,6 +11,7 @@ from graspbench.cli.options import (
     add_resume_overwrite,
     add_workers,
     positive,
+    protocol_from_args,
     safe_name,
 )
 from graspbench.protocols.ceiling import DEFAULT_CANDIDATES
@@ -18,11 +19,8 @@ from graspbench.protocols.ceiling import DEFAULT_CANDIDATES
 
 def _ceiling(args: argparse.Namespace) -> int:
     from graspbench.protocols.ceiling import measure_ceiling
-    from graspbench.protocols.spec import load_protocol
 
-    protocol = load_protocol(args.protocol).with_overrides(
-        objects=args.objects, trials_per_object=args.trials, seed=args.seed
-    )
+    protocol = protocol_from_args(args)
     out = args.out or Path(DEFAULT_RUNS) / f"{safe_name(protocol.name)}-ceiling"
     records = measure_ceiling(
         protocol, out, args.candidates, args.workers, resume=args.resume, overwrite=args.overwrite

@@ -9,10 +9,23 @@ from graspbench.cli.options import OneLineParser, add_workers
 
 
 def _objects_list(args: argparse.Namespace) -> int:
-    from graspbench.sim.objectsets import object_set
+    from graspbench.assets import IMPORTED_SETS
+    from graspbench.sim.objectsets import SET_NAMES, object_set, shipped_set_size
 
-    for spec in object_set(args.set):
-        print(spec.name)
+    if args.set is not None:
+        for spec in object_set(args.set):
+            print(spec.name)
+        return 0
+    width = max(map(len, SET_NAMES))
+    for name in SET_NAMES:
+        origin = (
+            "imported (objects import)"
+            if name in IMPORTED_SETS
+            else "built from recipes (objects build)"
+            if name in BUILT_SETS
+            else "made in code"
+        )
+        print(f"{name:<{width}}  {shipped_set_size(name):>4} objects  {origin}")
     return 0
 
 
@@ -53,8 +66,12 @@ def register(commands) -> None:
     actions = objects.add_subparsers(
         dest="action", required=True, metavar="ACTION", parser_class=OneLineParser
     )
-    listing = actions.add_parser("list", help="print the objects of a set, one per line")
-    listing.add_argument("set", metavar="SET|DIR", help="set name or object folder")
+    listing = actions.add_parser(
+        "list", help="print the objects of a set, one per line; without SET, every set"
+    )
+    listing.add_argument(
+        "set", nargs="?", metavar="SET|DIR", help="set name or object folder (default: all sets)"
+    )
     listing.set_defaults(handler=_objects_list)
     check = actions.add_parser(
         "check",

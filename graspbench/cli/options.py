@@ -177,3 +177,27 @@ def add_protocol_arguments(parser: argparse.ArgumentParser, clutter: bool = True
     if clutter:
         parser.add_argument("--rounds", type=positive(1), help="clutter-type: override the rounds")
     parser.add_argument("--seed", type=positive(0), help="override the protocol's base seed")
+    parser.add_argument(
+        "--solver-residual",
+        type=positive_float,
+        metavar="M_S",
+        help="override the physics solver's early-stopping threshold (m/s; default: the "
+        "protocol's, PyBullet's 1e-7); changes outcomes, see docs/performance.md",
+    )
+
+
+def protocol_from_args(args: argparse.Namespace):
+    """The protocol named by ``--protocol``, with the overrides of ``add_protocol_arguments``.
+
+    Raises:
+        ProtocolError: An unknown protocol, or an override it cannot take.
+    """
+    from graspbench.protocols.spec import load_protocol
+
+    return load_protocol(args.protocol).with_overrides(
+        objects=args.objects,
+        trials_per_object=args.trials,
+        rounds=getattr(args, "rounds", None),
+        seed=args.seed,
+        solver_residual=args.solver_residual,
+    )

@@ -6,15 +6,28 @@ import argparse
 from pathlib import Path
 
 from graspbench.cli.options import positive
+from graspbench.protocols.compare import ReportError
 
 
 def _report(args: argparse.Namespace) -> int:
-    from graspbench.protocols.compare import grid_report, markdown_report
+    from graspbench.protocols.compare import grid_of, grid_report, markdown_report
+    from graspbench.protocols.tables import TRIALS
 
-    table = markdown_report(args.runs)
+    if args.grid_picture and not args.grid:
+        raise ReportError("--grid-picture needs --grid ROW COLUMN")
+    # A ceiling folder (no trials.csv) joins the grids only.
+    runs = [run for run in args.runs if (run / TRIALS).is_file()] if args.grid else args.runs
+    table = markdown_report(runs) if runs else ""
     if args.grid:
         table += "".join(grid_report(run, *args.grid) for run in args.runs)
     print(table, end="")
+    if args.grid_picture:
+        from graspbench.gridplot import draw_grids
+
+        row_key, column_key = args.grid
+        panels = [(str(run), grid_of(run, row_key, column_key)) for run in args.runs]
+        picture = draw_grids(panels, row_key, column_key, args.grid_picture)
+        print(f"grid picture written to {picture}")
     if args.out:
         args.out.write_text(table)
     if args.gallery:
@@ -37,6 +50,13 @@ def register(commands) -> None:
         metavar=("ROW", "COLUMN"),
         help="also a success table per cell of two manifest columns of the runs' object set "
         "(an EGAD import: difficulty complexity)",
+    )
+    report.add_argument(
+        "--grid-picture",
+        type=Path,
+        metavar="PNG",
+        help="also draw each --grid as a heat map, one panel per run or ceiling folder "
+        "(EGAD's picture)",
     )
     report.add_argument(
         "--gallery",

@@ -15,17 +15,15 @@ from graspbench.cli.options import (
     add_workers,
     executor_of,
     planner_options,
+    protocol_from_args,
     safe_name,
 )
 
 
 def _run(args: argparse.Namespace) -> int:
     from graspbench.protocols.runner import run_protocol
-    from graspbench.protocols.spec import load_protocol
 
-    protocol = load_protocol(args.protocol).with_overrides(
-        objects=args.objects, trials_per_object=args.trials, rounds=args.rounds, seed=args.seed
-    )
+    protocol = protocol_from_args(args)
     out = args.out or Path(DEFAULT_RUNS) / f"{safe_name(protocol.name)}-{safe_name(args.planner)}"
     try:
         run_protocol(

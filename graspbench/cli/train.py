@@ -27,6 +27,8 @@ TRAIN_FIELDS = (
     "physical_val_images",
     "angle_weight",
     "width_weight",
+    "patience",
+    "channels_last",
 )
 """The ``TrainArgs`` fields that ``graspbench train`` exposes, in the order of its help."""
 TRAIN_FLAGS = {
@@ -35,9 +37,11 @@ TRAIN_FLAGS = {
     "data": Flag(required=True),
     "out": Flag(required=True),
     "seed": Flag(minimum=0),
+    "patience": Flag(minimum=1, metavar="EPOCHS"),
     "sam": Flag(choices=SAM_PLACEMENTS),
     "init": Flag(choices=INITS),
     "augment": Flag(help="No random rotation and zoom"),
+    "channels_last": Flag(help="Train in PyTorch's default memory layout (the reference path)"),
     "physical_val_images": Flag(name="--physical-val", minimum=0, metavar="N"),
 }
 

@@ -26,7 +26,7 @@ from graspbench.sim.gripper import Gripper
 from graspbench.sim.objectsets import object_set
 from graspbench.sim.scene import Scene
 from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS, scene_contents
-from graspbench.sim.world import DEFAULT_SETTLE_STEPS, World
+from graspbench.sim.world import DEFAULT_SETTLE_STEPS, SOLVER_RESIDUAL_M_S, World
 
 OBSERVATION_KEYS = ("depth", "rgb", "segmentation")
 DEFAULT_MAX_CONSECUTIVE_FAILURES = 5
@@ -99,6 +99,8 @@ class PlanarGraspEnv(gym.Env):
         object_scale: (low, high): each object of a scene is scaled by a factor uniform
             in this range, relative to its set's scale, its mass unchanged (VGN's
             per-object scaling); None: no scaling.
+        solver_residual: The physics solver's early-stopping threshold (m/s; see
+            ``graspbench.sim.world.World``).
 
     ## Info
 
@@ -128,6 +130,7 @@ class PlanarGraspEnv(gym.Env):
         execution: ExecutionConfig | None = None,
         settle_steps: int = DEFAULT_SETTLE_STEPS,
         object_scale: tuple[float, float] | None = None,
+        solver_residual: float = SOLVER_RESIDUAL_M_S,
     ) -> None:
         if scene not in SCENE_KINDS:
             raise ValueError(f"unknown scene '{scene}': valid scenes are {', '.join(SCENE_KINDS)}")
@@ -159,6 +162,7 @@ class PlanarGraspEnv(gym.Env):
             settle_steps=settle_steps,
             object_scale=object_scale,
             gui=gui,
+            solver_residual=solver_residual,
         )
         self.max_consecutive_failures = max_consecutive_failures
         self.render_mode = render_mode

@@ -27,7 +27,7 @@ from graspbench.learning.models import (
     DOWNSAMPLING,
     WIDTH_SCALE_PX,
     build_model,
-    preprocess,
+    network_input,
     quality,
 )
 from graspbench.maps import GraspMaps
@@ -36,6 +36,8 @@ from graspbench.outputs import replaced_on_success
 CHECKPOINT_FORMAT = 1
 REQUIRED_META = ("arch", "sam", "loss", "q_activation")
 MAX_REASON_CHARS = 160
+LAYOUT_KEY = "channels_last"
+"""Metadata key: the memory layout the network was trained in (True: channels-last)."""
 
 
 def manifest_hash(manifest: dict) -> str:
@@ -53,8 +55,15 @@ def save_checkpoint(path: Path, model: nn.Module, meta: dict) -> None:
         torch.save({"format": CHECKPOINT_FORMAT, "state_dict": state, "meta": meta}, partial)
 
 
-def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:
+def load_checkpoint(path: Path, channels_last: bool | None = None) -> tuple[nn.Module, dict]:
     """The network (in eval mode) and metadata of a checkpoint.
+
+    Args:
+        path: The ``.pt`` file.
+        channels_last: Hold the network channels-last, the fast layout, or in PyTorch's
+            default layout (see ``build_model``). None: the layout the checkpoint was
+            trained in (``meta["channels_last"]``; the default layout for checkpoints that
+            predate the key), so that runs made with a checkpoint reproduce bit for bit.
 
     Raises:
         CheckpointError: Missing, corrupt, of another format, or weights that do not fit
@@ -84,7 +93,9 @@ def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:
     if meta["arch"] not in ARCHITECTURES:
         raise CheckpointError(f"{path}: unknown architecture '{meta['arch']}'")
     try:
-        model = build_model(meta["arch"], meta["sam"])
+        if channels_last is None:
+            channels_last = bool(meta.get(LAYOUT_KEY, False))
+        model = build_model(meta["arch"], meta["sam"], channels_last=channels_last)
         model.load_state_dict(blob["state_dict"])
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
         raise CheckpointError(
@@ -112,7 +123,7 @@ def forward_maps(model: nn.Module, depth: torch.Tensor) -> dict[str, torch.Tenso
     """Raw maps for depth (B, 1, H, W) in metres, any H and W (edge-padded to fit)."""
     height, width = depth.shape[-2:]
     pad_h, pad_w = padded_size(height) - height, padded_size(width) - width
-    x = preprocess(depth)
+    x = network_input(model, depth)
     if pad_h or pad_w:
         x = F.pad(x, (0, pad_w, 0, pad_h), mode="replicate")
     maps = model(x)

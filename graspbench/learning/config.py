@@ -59,6 +59,11 @@ class TrainArgs:
         width_weight: Factor on the loss's width term (the paper: 1). The paper's width
             unit, 150 px, is the width range of its 300-px images; a gripper that opens to
             a fifth of that in the image leaves the width error almost unweighted.
+        patience: Stop once this many epochs in a row brought no better validation score
+            (``epochs`` is then the cap); unset: train every epoch.
+        channels_last: Hold the network channels-last, about 1.5 to 2 times faster on a
+            CPU (docs/performance.md); off: PyTorch's default layout, the reference path.
+            The checkpoint records it, and planners load it the same way.
     """
 
     data: Path
@@ -80,6 +85,8 @@ class TrainArgs:
     physical_val_images: int = 0
     angle_weight: float = 1.0
     width_weight: float = 1.0
+    patience: int | None = None
+    channels_last: bool = True
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHITECTURES:
@@ -96,6 +103,8 @@ class TrainArgs:
             raise TrainingError("GG-CNN2 has no SAM blocks; use --arch fcn for the ablation")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
             raise TrainingError("epochs and batch size must be at least 1, lr positive")
+        if self.patience is not None and self.patience < 1:
+            raise TrainingError("patience must be at least 1 epoch")
         if self.physical_val_images < 0:
             raise TrainingError("physical_val_images must be at least 0")
         if not (self.angle_weight >= 0 and self.width_weight >= 0):

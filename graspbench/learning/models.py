@@ -50,9 +50,47 @@ def preprocess(depth: torch.Tensor) -> torch.Tensor:
     The table is each image's :data:`TABLE_PERCENTILE` depth, so the input does not depend
     on the camera height; objects give positive values, about 1 per :data:`DEPTH_SCALE_M`.
     """
-    flat = depth.flatten(1)
-    table = torch.quantile(flat, TABLE_PERCENTILE / 100.0, dim=1).view(-1, 1, 1, 1)
+    table = table_depth(depth.flatten(1)).view(-1, 1, 1, 1)
     return ((table - depth) / DEPTH_SCALE_M).clamp(-1.0, 1.0)
+
+
+def table_depth(flat: torch.Tensor) -> torch.Tensor:
+    """The :data:`TABLE_PERCENTILE` of each row of ``flat`` (B, N), as ``torch.quantile``.
+
+    The same linear interpolation between the two order statistics around the rank, with
+    the rank computed in the input's dtype as ``torch.quantile`` computes it, so the value is
+    bit-identical; two selections instead of a full sort of every image.
+    """
+    n = flat.shape[1]
+    rank = torch.tensor(TABLE_PERCENTILE / 100.0, dtype=flat.dtype) * (n - 1)
+    below_rank, above_rank = int(rank.floor()), int(rank.ceil())
+    below = flat.kthvalue(below_rank + 1, dim=1).values
+    if above_rank == below_rank:
+        return below
+    above = flat.kthvalue(above_rank + 1, dim=1).values
+    return torch.lerp(below, above, rank - below_rank)
+
+
+def input_memory_format(model: nn.Module) -> torch.memory_format:
+    """The memory format a network's convolutions hold their weights in.
+
+    Inputs are laid out the same way: a channels-last network fed a contiguous tensor
+    converts it at its first convolution and converts back at each layer that lacks a
+    channels-last kernel.
+    """
+    for weight in model.parameters():
+        if weight.dim() == 4 and weight.shape[1] > 1:
+            if not weight.is_contiguous() and weight.is_contiguous(
+                memory_format=torch.channels_last
+            ):
+                return torch.channels_last
+            return torch.contiguous_format
+    return torch.contiguous_format
+
+
+def network_input(model: nn.Module, depth: torch.Tensor) -> torch.Tensor:
+    """The preprocessed depth (B, 1, H, W) in the network's memory format."""
+    return preprocess(depth).contiguous(memory_format=input_memory_format(model))
 
 
 class SpatialAttention(nn.Module):
@@ -171,7 +209,9 @@ class GGCNN2(nn.Module):
         return self.heads(self.features(x))
 
 
-def build_model(arch: str, sam: str = "none", init: str = DEFAULT_INIT) -> nn.Module:
+def build_model(
+    arch: str, sam: str = "none", init: str = DEFAULT_INIT, channels_last: bool = True
+) -> nn.Module:
     """A freshly initialised network (drawn from torch's global generator).
 
     Args:
@@ -180,6 +220,10 @@ def build_model(arch: str, sam: str = "none", init: str = DEFAULT_INIT) -> nn.Mo
         init: ``pytorch`` keeps every layer's default; ``kaiming`` draws each convolution
             that feeds a ReLU from He's normal distribution with a zero bias (heads and SAM
             gates keep the default).
+        channels_last: Hold the weights channels-last (NHWC), which oneDNN's CPU kernels
+            run about twice as fast for these few-channel layers (docs/performance.md);
+            False keeps PyTorch's default layout. The values are the same either way; a
+            forward pass differs from the other layout's by float rounding only.
     """
     if init not in INITS:
         raise ValueError(f"unknown init '{init}': valid are {', '.join(INITS)}")
@@ -200,6 +244,10 @@ def build_model(arch: str, sam: str = "none", init: str = DEFAULT_INIT) -> nn.Mo
                 nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
                 if layer.bias is not None:
                     nn.init.zeros_(layer.bias)
+    if channels_last:
+        for weight in model.parameters():
+            if weight.dim() == 4:  # what Module.to(memory_format=...) converts
+                weight.data = weight.data.contiguous(memory_format=torch.channels_last)
     return model
 
 

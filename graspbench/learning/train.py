@@ -2,7 +2,8 @@
 
 Adam, the paper's rotation-and-zoom augmentation, a fixed K-label choice per image, seeded
 shuffling and initialisation, validation Top-1/Top-5 after every epoch in ``<out>.csv``,
-and the best checkpoint (by validation Top-1, or with ``physical_val_images`` by the share of
+an optional patience rule (stop after ``patience`` epochs without a better score), and the
+best checkpoint (by validation Top-1, or with ``physical_val_images`` by the share of
 validation images whose best grasp succeeds when executed) kept at ``out``.
 """
 
@@ -20,7 +21,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from graspbench.dataset.storage import load_dataset
-from graspbench.learning.checkpoint import manifest_hash, save_checkpoint
+from graspbench.learning.checkpoint import LAYOUT_KEY, manifest_hash, save_checkpoint
 from graspbench.learning.config import TrainArgs, TrainingError
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
@@ -28,7 +29,8 @@ from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
 from graspbench.learning.models import (
     build_model,
     count_parameters,
-    preprocess,
+    input_memory_format,
+    network_input,
 )
 from graspbench.provenance import package_versions
 
@@ -86,7 +88,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     val_set = GraspDataset(data, "val", labels_per_image=None, val_fraction=args.val_fraction)
     if args.val_images is not None:
         val_set.indices = val_set.indices[: args.val_images]
-    model = build_model(args.arch, args.sam, args.init)
+    model = build_model(args.arch, args.sam, args.init, channels_last=args.channels_last)
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_fn = loss_function(args.loss)
     weights = LossWeights(angle=args.angle_weight, width=args.width_weight)
@@ -101,6 +103,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
         "loss": args.loss,
         "q_activation": q_activation,
         "labels_per_image": args.labels_per_image,
+        LAYOUT_KEY: input_memory_format(model) == torch.channels_last,
         "image_size": int(data.options["image_size"]),
         "parameters": count_parameters(model),
         "dataset": {
@@ -115,7 +118,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     }
     log = log_path(args.out)
     log.parent.mkdir(parents=True, exist_ok=True)
-    best = -1.0
+    best, best_epoch = -1.0, 0
     started = time.perf_counter()
     with open(log, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=LOG_COLUMNS, lineterminator="\n")
@@ -128,7 +131,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                 loader, desc=f"epoch {epoch}/{args.epochs}", disable=None if progress else True
             )
             for batch in bar:
-                maps = model(preprocess(batch["depth"]))
+                maps = model(network_input(model, batch["depth"]))
                 loss = loss_fn(maps, batch["labels"], batch["mask"], weights)
                 if not torch.isfinite(loss):
                     raise TrainingError(
@@ -152,7 +155,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
             improved = score > best
             elapsed = time.perf_counter() - started
             if improved:
-                best = score
+                best, best_epoch = score, epoch
                 meta["metrics"] = {
                     "epoch": epoch,
                     "train_loss": total / max(batches, 1),
@@ -180,5 +183,8 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                 }
             )
             handle.flush()
+            meta["epochs_run"] = epoch
+            if args.patience is not None and epoch - best_epoch >= args.patience:
+                break
     meta["total_seconds"] = time.perf_counter() - started
     return TrainResult(meta=meta, model=model.eval())

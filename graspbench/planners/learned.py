@@ -49,6 +49,10 @@ class LearnedPlanner:
             and the executor.
         width_scale: Factor on the predicted width of the executed grasps (None: the
             planner's ``default_width_scale``).
+        channels_last: Run the network channels-last (about twice as fast on a CPU) or
+            in PyTorch's default layout; the maps differ by float rounding only, but a
+            rounding difference in a width can change the physics of a grasp. None: the
+            layout the checkpoint was trained in (see ``load_checkpoint``).
     """
 
     name = "learned"
@@ -64,6 +68,7 @@ class LearnedPlanner:
         top: int = TOP_GRASPS,
         threads: int | None = 1,
         width_scale: float | None = None,
+        channels_last: bool | None = None,
     ) -> None:
         import torch
 
@@ -82,7 +87,7 @@ class LearnedPlanner:
         if threads:
             torch.set_num_threads(threads)
         self.path = Path(model)
-        self.model, self.meta = load_checkpoint(self.path)
+        self.model, self.meta = load_checkpoint(self.path, channels_last=channels_last)
         if self.architecture is not None and self.meta["arch"] != self.architecture:
             raise ValueError(
                 f"{self.path} holds a {self.meta['arch']} network, not the {self.architecture} "

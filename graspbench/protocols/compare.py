@@ -13,6 +13,7 @@ The verdict is one line: A better, B better, or no significant difference at 5 %
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import math
@@ -32,11 +33,13 @@ from graspbench.protocols.tables import (
     CONFIG,
     TRIALS,
     failure_causes,
-    grid_table,
+    grid_markdown,
+    grid_tally,
     plural,
     read_trials,
     summarise,
 )
+from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
 TIMING_SUFFIXES = ("_ms", "_s")
 """Columns ending so hold timings, the only values two runs of one seed may differ in."""
@@ -67,6 +70,8 @@ class PairedComparison:
         low: Lower end of the difference's 95 % interval.
         high: Upper end.
         p_value: McNemar's exact (isolated) or the signed-rank test's (clutter), two-sided.
+        physics: The physics settings in which the runs differ, e.g.
+            ``solver_residual 1e-07 vs 1e-05`` (empty: none); the units are the same.
     """
 
     kind: str
@@ -80,6 +85,7 @@ class PairedComparison:
     low: float
     high: float
     p_value: float
+    physics: str = ""
 
     @property
     def verdict(self) -> str:
@@ -122,7 +128,8 @@ class PairedComparison:
             if winner
             else f"verdict: no significant difference at {100 * ALPHA:g} %"
         )
-        return [head, effect, verdict]
+        physics = [f"physics differs ({a} vs {b}): {self.physics}"] if self.physics else []
+        return [*physics, head, effect, verdict]
 
 
 def load_summary(folder: Path) -> dict:
@@ -132,24 +139,48 @@ def load_summary(folder: Path) -> dict:
     return summarise(read_trials(folder))
 
 
-def grid_report(folder: Path, row_key: str, column_key: str) -> str:
-    """A run's success per cell of two manifest columns of its object set, as markdown.
+def grid_of(folder: Path, row_key: str, column_key: str) -> dict:
+    """A run's or a ceiling's successes per cell of two manifest columns of its object set.
+
+    A run folder counts its trials' successes; a ``graspbench ceiling`` folder counts the
+    trials some candidate won.
+
+    Returns:
+        ``tables.grid_tally``'s (row, column) -> (successes, attempts).
 
     Raises:
-        ReportError: If the run's object set has no manifest, or no object with both
-            columns.
+        ReportError: If the folder holds neither, its object set has no manifest, or no
+            object has both columns.
     """
+    from graspbench.protocols.ceiling import PER_TRIAL
     from graspbench.sim.objectsets import MANIFEST, SHIPPED_SETS, manifest_extras, objects_root
 
-    rows = read_trials(folder) if (folder / TRIALS).is_file() else []
+    if (folder / TRIALS).is_file():
+        rows = read_trials(folder)
+    elif (folder / PER_TRIAL).is_file():
+        with open(folder / PER_TRIAL, newline="") as handle:
+            rows = [
+                {"object": r["object"], "success": r["solvable"]} for r in csv.DictReader(handle)
+            ]
+    else:
+        rows = []
     objects = str((_config_of(folder).get("protocol") or {}).get("objects", ""))
     manifest = (objects_root() / objects if objects in SHIPPED_SETS else Path(objects)) / MANIFEST
     if not rows or not objects or not manifest.is_file():
-        raise ReportError(f"{folder}: no run with an object set that has a {MANIFEST}")
+        raise ReportError(f"{folder}: no run or ceiling with an object set that has a {MANIFEST}")
     try:
-        table = grid_table(rows, manifest_extras(manifest), row_key, column_key)
+        return grid_tally(rows, manifest_extras(manifest), row_key, column_key)
     except ValueError as exc:
         raise ReportError(f"{folder}: {exc} in {manifest}") from None
+
+
+def grid_report(folder: Path, row_key: str, column_key: str) -> str:
+    """:func:`grid_of` as markdown, under a line naming the folder.
+
+    Raises:
+        ReportError: As :func:`grid_of`.
+    """
+    table = grid_markdown(grid_of(folder, row_key, column_key), row_key, column_key)
     return f"\n{folder}: successes/attempts by {row_key} x {column_key}\n\n{table}"
 
 
@@ -166,6 +197,27 @@ def _unit_rows(rows: list[dict]) -> dict[int, list[dict]]:
     return {index: mine for index, mine in units.items() if mine[-1]["end"]}
 
 
+PHYSICS_FIELDS = {"solver_residual": SOLVER_RESIDUAL_M_S}
+"""Protocol fields that set the simulation, not the units, with the value a run's config
+implies when it lacks them: runs that differ only in these pair, to measure the setting."""
+
+
+def _units_of(protocol: dict | None) -> dict | None:
+    """A config's protocol without its physics settings: what defines the units."""
+    if protocol is None:
+        return None
+    return {k: v for k, v in protocol.items() if k not in PHYSICS_FIELDS}
+
+
+def _physics_difference(a: dict | None, b: dict | None) -> str:
+    changed = [
+        f"{name} {(a or {}).get(name, default):g} vs {(b or {}).get(name, default):g}"
+        for name, default in PHYSICS_FIELDS.items()
+        if (a or {}).get(name, default) != (b or {}).get(name, default)
+    ]
+    return ", ".join(changed)
+
+
 def paired_comparison(a: Path, b: Path) -> PairedComparison:
     """Compare run ``b`` with run ``a`` unit by unit.
 
@@ -175,7 +227,8 @@ def paired_comparison(a: Path, b: Path) -> PairedComparison:
     """
     load_summary(a), load_summary(b)
     protocol_a, protocol_b = _config_of(a).get("protocol"), _config_of(b).get("protocol")
-    if protocol_a != protocol_b:
+    physics = _physics_difference(protocol_a, protocol_b)
+    if _units_of(protocol_a) != _units_of(protocol_b):
 
         def name(p: dict | None) -> str:
             return f"'{p['name']}' (seed {p['seed']})" if p else "an unknown protocol"
@@ -209,6 +262,7 @@ def paired_comparison(a: Path, b: Path) -> PairedComparison:
             low=low,
             high=high,
             p_value=signed_rank_p(differences),
+            physics=physics,
         )
     won_a = [int(units_a[i][-1]["success"]) for i in common]
     won_b = [int(units_b[i][-1]["success"]) for i in common]
@@ -227,6 +281,7 @@ def paired_comparison(a: Path, b: Path) -> PairedComparison:
         low=low,
         high=high,
         p_value=mcnemar_exact(only_a, only_b),
+        physics=physics,
     )
 
 

@@ -114,6 +114,7 @@ def protocol_env(protocol: Protocol, **options):
         noise=protocol.noise,
         max_consecutive_failures=protocol.max_consecutive_failures,
         object_scale=protocol.object_scale(),
+        solver_residual=protocol.solver_residual,
         **options,
     )
 

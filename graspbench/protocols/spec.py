@@ -9,6 +9,7 @@ from pathlib import Path
 from graspbench.errors import GraspbenchError
 from graspbench.resources import data_root
 from graspbench.sim.scenes import MAX_SCENE_OBJECTS, SCENE_KINDS
+from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -21,7 +22,11 @@ NOT_FOR_KIND = {
     "clutter": frozenset({"trials_per_object"}),
 }
 """Protocol fields that a protocol of each kind does not use, so cannot override."""
-OVERRIDE_NAMES = {"trials_per_object": "--trials", "rounds": "--rounds"}
+OVERRIDE_NAMES = {
+    "trials_per_object": "--trials",
+    "rounds": "--rounds",
+    "solver_residual": "--solver-residual",
+}
 """How the command line spells the overridable fields."""
 
 
@@ -51,6 +56,9 @@ class Protocol:
             [scale_min, scale_max], relative to its set's manifest scale (VGN's per-object
             scaling); 1 and 1 scale nothing.
         scale_max: See ``scale_min``.
+        solver_residual: The physics solver's early-stopping threshold (m/s, velocity
+            error per constraint; PyBullet's default 1e-7). A larger one makes steps
+            cheaper and changes individual outcomes (docs/performance.md).
     """
 
     name: str
@@ -66,12 +74,19 @@ class Protocol:
     seed: int = 0
     scale_min: float = 1.0
     scale_max: float = 1.0
+    solver_residual: float = SOLVER_RESIDUAL_M_S
 
     def as_dict(self) -> dict:
-        """Plain form, e.g. for ``config.json`` (without the scale range when it is 1-1)."""
+        """Plain form, e.g. for ``config.json``.
+
+        Fields left at a default that predates them (the scale range 1-1, PyBullet's solver
+        residual) are left out, so configs written before those fields existed still match.
+        """
         fields_ = asdict(self)
         if self.object_scale() is None:
             del fields_["scale_min"], fields_["scale_max"]
+        if self.solver_residual == SOLVER_RESIDUAL_M_S:
+            del fields_["solver_residual"]
         return fields_
 
     def object_scale(self) -> tuple[float, float] | None:
@@ -169,6 +184,8 @@ def _validated(protocol: Protocol, where: str) -> Protocol:
         problems.append("image_size must be at least 2")
     if protocol.seed < 0:
         problems.append("seed must not be negative")
+    if not 0 < protocol.solver_residual < 1:
+        problems.append("solver_residual must be in (0, 1) m/s")
     if not 0 < protocol.scale_min <= protocol.scale_max:
         problems.append("scale_min and scale_max must satisfy 0 < scale_min <= scale_max")
     if problems:

@@ -148,20 +148,25 @@ def per_object(rows: list[dict]) -> list[dict]:
     return table
 
 
-def grid_table(
+def grid_tally(
     rows: list[dict], cells: dict[str, dict[str, str]], row_key: str, column_key: str
-) -> str:
-    """Success per cell of a two-way object grid (EGAD's difficulty x complexity) as markdown.
+) -> dict[tuple[str, str], tuple[int, int]]:
+    """Successes and attempts per cell of a two-way object grid (EGAD's difficulty x complexity).
 
     Args:
-        rows: A run's ``trials.csv`` rows.
+        rows: Rows with ``object`` and ``success`` (0/1): a run's ``trials.csv``, or a
+            ceiling's trials with ``solvable`` as the success.
         cells: Per object name, its manifest's extra columns (``manifest_extras``).
         row_key: The column that names a grid row (``difficulty``).
         column_key: The column that names a grid column (``complexity``).
 
-    Each cell reads ``successes/attempts``; the margins pool their row or column.
+    Returns:
+        (row, column) -> (successes, attempts), with the margins under ``all``.
+
+    Raises:
+        ValueError: If no row's object has both columns.
     """
-    tally: dict[tuple[str, str], list[int]] = {}
+    tally: dict[tuple[str, str], tuple[int, int]] = {}
     for row in rows:
         cell = cells.get(row["object"], {})
         if row_key in cell and column_key in cell:
@@ -171,15 +176,36 @@ def grid_table(
                 ("all", cell[column_key]),
                 ("all", "all"),
             ):
-                tally.setdefault(key, []).append(int(row["success"]))
+                won, tried = tally.get(key, (0, 0))
+                tally[key] = (won + int(row["success"]), tried + 1)
     if not tally:
         raise ValueError(f"no trial's object has both '{row_key}' and '{column_key}'")
-    grid_rows = sorted({r for r, _ in tally} - {"all"}) + ["all"]
-    grid_columns = sorted({c for _, c in tally} - {"all"}) + ["all"]
+    return tally
+
+
+def grid_axes(tally: dict[tuple[str, str], tuple[int, int]]) -> tuple[list[str], list[str]]:
+    """The sorted row and column names of a :func:`grid_tally`, each ending in ``all``."""
+    rows = sorted({r for r, _ in tally} - {"all"}) + ["all"]
+    columns = sorted({c for _, c in tally} - {"all"}) + ["all"]
+    return rows, columns
+
+
+def grid_table(
+    rows: list[dict], cells: dict[str, dict[str, str]], row_key: str, column_key: str
+) -> str:
+    """:func:`grid_tally` as markdown: each cell ``successes/attempts``, margins pooled."""
+    return grid_markdown(grid_tally(rows, cells, row_key, column_key), row_key, column_key)
+
+
+def grid_markdown(
+    tally: dict[tuple[str, str], tuple[int, int]], row_key: str, column_key: str
+) -> str:
+    """A :func:`grid_tally` as a markdown table (``-`` for an empty cell)."""
+    grid_rows, grid_columns = grid_axes(tally)
 
     def text(key: tuple[str, str]) -> str:
-        mine = tally.get(key)
-        return f"{sum(mine)}/{len(mine)}" if mine else "-"
+        won, tried = tally.get(key, (0, 0))
+        return f"{won}/{tried}" if tried else "-"
 
     lines = [
         f"| {row_key} \\ {column_key} | " + " | ".join(grid_columns) + " |",

@@ -547,6 +547,22 @@ def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
     return specs
 
 
+def shipped_set_size(name: str) -> int:
+    """Objects in a shipped set (or ``primitives``), from its manifest's rows, unvalidated.
+
+    Raises:
+        UnknownObjectSetError: A name that is no shipped set.
+    """
+    if name == "primitives":
+        return len(PRIMITIVES)
+    if name not in SHIPPED_SETS:
+        raise UnknownObjectSetError(
+            f"unknown object set '{name}': valid names are {', '.join(SET_NAMES)}"
+        )
+    with open(objects_root() / name / MANIFEST, newline="") as handle:
+        return sum(1 for _ in csv.DictReader(handle))
+
+
 def object_set_digest(name_or_folder: str | Path) -> str:
     """A short hash of an object set's files (its folder's, or the primitives' specs).
 

@@ -21,7 +21,7 @@ from graspbench.sim.execution import ExecutionConfig, GraspAttempt, execute_gras
 from graspbench.sim.gripper import Gripper
 from graspbench.sim.objects import ObjectSpec
 from graspbench.sim.scenes import PlacedObject, build_scene
-from graspbench.sim.world import DEFAULT_SETTLE_STEPS, RemovedObject, World
+from graspbench.sim.world import DEFAULT_SETTLE_STEPS, SOLVER_RESIDUAL_M_S, RemovedObject, World
 
 AFTER_GRASP_SETTLE_STEPS = 480
 """Budget for the remaining objects to settle after an attempt (2 s)."""
@@ -55,6 +55,7 @@ class Scene:
         settle_steps: Settling budget when a scene is built (steps of 1/240 s).
         object_scale: (low, high) per-object scale range, or None (see ``build_scene``).
         gui: Show the PyBullet GUI (needs a display).
+        solver_residual: The physics solver's early-stopping threshold (m/s, see ``World``).
     """
 
     def __init__(
@@ -67,6 +68,7 @@ class Scene:
         settle_steps: int = DEFAULT_SETTLE_STEPS,
         object_scale: tuple[float, float] | None = None,
         gui: bool = False,
+        solver_residual: float = SOLVER_RESIDUAL_M_S,
     ) -> None:
         self.specs = specs
         self.kind = kind
@@ -75,7 +77,7 @@ class Scene:
         self.execution = execution or ExecutionConfig()
         self.settle_steps = settle_steps
         self.object_scale = object_scale
-        self._world: World | None = World(gui=gui)
+        self._world: World | None = World(gui=gui, solver_residual=solver_residual)
         self._gripper: Gripper | None = None
         self.image: RenderedImage | None = None
         """The last rendered frame (clean depth, colour, PyBullet body segmentation)."""

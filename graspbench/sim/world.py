@@ -20,6 +20,9 @@ from graspbench.sim._quiet import c_output_silenced
 TIME_STEP_S = 1.0 / 240.0
 """Fixed physics time step (s)."""
 SOLVER_ITERATIONS = 100
+SOLVER_RESIDUAL_M_S = 1e-7
+"""PyBullet's default: the solver stops iterating early once every constraint's
+velocity-level error is below this (m/s)."""
 """Constraint-solver iterations per step: fewer let grasped objects slip out of the fingers,
 more only cost time (the measurements are in docs/benchmark.md, "Solver iterations")."""
 GRAVITY_M_S2 = 9.81
@@ -120,10 +123,16 @@ class World:
 
     Args:
         gui: Open the PyBullet GUI instead of a headless DIRECT client.
+        solver_residual: The solver's early-stopping threshold (m/s, velocity error per
+            constraint); larger values stop the 100 iterations sooner, which changes the
+            outcome of individual attempts (docs/performance.md).
     """
 
-    def __init__(self, gui: bool = False) -> None:
+    def __init__(self, gui: bool = False, solver_residual: float = SOLVER_RESIDUAL_M_S) -> None:
+        if not solver_residual > 0:
+            raise ValueError(f"solver_residual must be positive, got {solver_residual}")
         self._gui = gui
+        self.solver_residual = float(solver_residual)
         mode = pybullet.GUI if gui else pybullet.DIRECT
         with c_output_silenced():  # connecting prints "argv[0]="
             self.client: BulletClient | None = BulletClient(connection_mode=mode)
@@ -151,6 +160,7 @@ class World:
         p.setPhysicsEngineParameter(
             fixedTimeStep=TIME_STEP_S,
             numSolverIterations=SOLVER_ITERATIONS,
+            solverResidualThreshold=self.solver_residual,
             numSubSteps=0,
             deterministicOverlappingPairs=1,
         )
