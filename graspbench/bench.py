@@ -33,6 +33,13 @@ DEFAULT_OBJECTS = "household"
 """Object set of the benchmark scenes."""
 
 
+def physics_suffix(solver_residual: float | None) -> str:
+    """``/solver_residual=X`` for a figure measured at another solver setting, else ``""``."""
+    if solver_residual is None or solver_residual == SOLVER_RESIDUAL_M_S:
+        return ""
+    return f"/solver_residual={solver_residual:g}"
+
+
 @dataclass(frozen=True)
 class Figure:
     """One measured figure of a benchmark, as saved by ``bench --json``.
@@ -86,16 +93,10 @@ class SimBenchResult:
     attempts: int
     solver_residual: float = SOLVER_RESIDUAL_M_S
 
-    @property
-    def physics(self) -> str:
-        """The physics settings, when not the benchmark's defaults (key suffix, caption)."""
-        if self.solver_residual == SOLVER_RESIDUAL_M_S:
-            return ""
-        return f"solver_residual={self.solver_residual:g}"
-
     def lines(self) -> list[str]:
         """Human-readable report lines."""
-        settings = f", {self.physics}" if self.physics else ""
+        physics = physics_suffix(self.solver_residual)
+        settings = f", {physics[1:]}" if physics else ""
         return [
             f"physics: {self.steps_per_s:,.0f} steps/s "
             f"({self.step_objects} {self.objects} objects + gripper{settings})",
@@ -108,7 +109,7 @@ class SimBenchResult:
     def figures(self) -> list[Figure]:
         """The figures ``bench --json`` saves."""
         size = f"{self.image_size}px"
-        physics = f"/{self.physics}" if self.physics else ""
+        physics = physics_suffix(self.solver_residual)
         objects = f"{self.objects}/{self.step_objects}{physics}"
         return [
             Figure(f"physics/{objects}", self.steps_per_s, "steps/s", True),
@@ -263,6 +264,7 @@ class LabellingBenchResult:
         executed: Candidates executed physically (passed the descent sweep).
         labels: Successful attempts kept as labels.
         stage_seconds: Worker time per stage (reset, sample, sweep, screen, confirm).
+        solver_residual: The solver's early-stopping threshold of the scenes (m/s).
     """
 
     scenes: str
@@ -273,6 +275,7 @@ class LabellingBenchResult:
     executed: int
     labels: int
     stage_seconds: dict
+    solver_residual: float = SOLVER_RESIDUAL_M_S
 
     def lines(self) -> list[str]:
         """Human-readable report lines."""
@@ -290,7 +293,7 @@ class LabellingBenchResult:
 
     def figures(self) -> list[Figure]:
         """The figures ``bench --json`` saves."""
-        key = f"labelling/{self.scenes}/{self.workers}w"
+        key = f"labelling/{self.scenes}/{self.workers}w{physics_suffix(self.solver_residual)}"
         return [
             Figure(f"{key}/executed", self.executed / self.seconds, "attempts/s", True),
             Figure(f"{key}/labels", self.labels / self.seconds, "labels/s", True),
@@ -298,7 +301,11 @@ class LabellingBenchResult:
 
 
 def bench_labelling(
-    images: int = 40, workers: int = 2, scenes: str = "isolated", objects: str = "train"
+    images: int = 40,
+    workers: int = 2,
+    scenes: str = "isolated",
+    objects: str = "train",
+    solver_residual: float = SOLVER_RESIDUAL_M_S,
 ) -> LabellingBenchResult:
     """Generate a throw-away dataset and report how fast grasps were labelled."""
     import tempfile
@@ -307,7 +314,13 @@ def bench_labelling(
     from graspbench.dataset.generate import DatasetOptions, generate_dataset
     from graspbench.dataset.storage import load_dataset
 
-    options = DatasetOptions(scenes=scenes, images=images, objects=objects, shard_size=images)
+    options = DatasetOptions(
+        scenes=scenes,
+        images=images,
+        objects=objects,
+        shard_size=images,
+        solver_residual=solver_residual,
+    )
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         manifest = generate_dataset(options, Path(folder), workers=workers, progress=False)
@@ -322,6 +335,7 @@ def bench_labelling(
         executed=int(arrays["screened"].sum()),
         labels=int(arrays["num_labels"].sum()),
         stage_seconds=manifest["stage_seconds"],
+        solver_residual=solver_residual,
     )
 
 
@@ -451,9 +465,7 @@ class ProtocolBenchResult:
 
     def figures(self) -> list[Figure]:
         """The figures ``bench --json`` saves."""
-        physics = (
-            "" if self.solver_residual is None else f"/solver_residual={self.solver_residual:g}"
-        )
+        physics = physics_suffix(self.solver_residual)
         key = f"protocol/{self.protocol}/{self.planner}/{self.workers}w/{self.units}{physics}"
         if self.kind == "isolated":
             return [Figure(key, self.units / self.seconds, "trials/s", True)]

@@ -359,3 +359,18 @@ def test_labeller_judges_a_grasp_as_the_benchmark_does(
     _, reward, *_ = household_env.step(np.array(values, dtype=np.float32))
     assert labelled == succeeded
     assert reward == float(succeeded)
+
+
+def test_the_solver_setting_is_recorded_only_when_set(tmp_path, small_dataset):
+    from graspbench.dataset.generate import DatasetOptions, generate_dataset
+
+    assert "solver_residual" not in ISOLATED.as_dict()  # older manifests keep matching
+    stored = json.loads((small_dataset / "manifest.json").read_text())["options"]
+    assert stored == ISOLATED.as_dict()
+    coarse = replace(ISOLATED, images=1, shard_size=1, solver_residual=1e-3)
+    generate_dataset(coarse, tmp_path / "coarse", workers=1, progress=False)
+    options = json.loads((tmp_path / "coarse" / "manifest.json").read_text())["options"]
+    assert options["solver_residual"] == 1e-3
+    assert DatasetOptions.from_dict(options) == coarse
+    with pytest.raises(DatasetError, match=r"solver_residual must be in \(0, 1\)"):
+        replace(ISOLATED, solver_residual=0.0)

@@ -35,7 +35,11 @@ def _bench(args: argparse.Namespace) -> int:
     residual = args.solver_residual or SOLVER_RESIDUAL_M_S
     report(bench.bench_sim(args.objects, args.image_size, args.attempts, residual))
     if args.label_images:
-        report(bench.bench_labelling(args.label_images, args.workers, args.label_scenes))
+        report(
+            bench.bench_labelling(
+                args.label_images, args.workers, args.label_scenes, solver_residual=residual
+            )
+        )
     for name, options in map(_planner_spec, names(args.planners)):
         report(
             bench.bench_planner(
@@ -122,7 +126,8 @@ def register(commands) -> None:
         "--solver-residual",
         type=positive_float,
         metavar="M_S",
-        help="time the physics, the attempts and the protocols with this solver threshold "
+        help="time the physics, the attempts, the labelling and the protocols with this solver "
+        "threshold "
         "(m/s; default: PyBullet's 1e-7, the protocols' own)",
     )
     bench.add_argument(

@@ -26,6 +26,7 @@ DATASET_FIELDS = (
     "attempts",
     "uniform_fraction",
     "recipe_fraction",
+    "solver_residual",
     "min_objects",
     "max_objects",
     "depth_format",

@@ -39,6 +39,7 @@ from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objectsets import object_set
 from graspbench.sim.scenes import SceneBuildError
+from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
 SCENE_TYPES = {"isolated": "isolated", "clutter": "pile"}
 """Dataset scene types and the scene builder each uses (clutter: the clutter protocol's pile)."""
@@ -82,6 +83,8 @@ class DatasetOptions:
             benchmark env does. The training pool holds 786 random_urdfs and two or three
             variants of each of 29 recipe families, so uniform draws show a recipe shape
             in 7 % of the images.
+        solver_residual: The physics solver's early-stopping threshold (m/s; PyBullet's
+            default 1e-7, see ``graspbench.sim.world.World``); it changes labels.
     """
 
     scenes: str = "isolated"
@@ -99,6 +102,7 @@ class DatasetOptions:
     shard_size: int = DEFAULT_SHARD_SIZE
     confirm: bool = False
     recipe_fraction: float = 0.0
+    solver_residual: float = SOLVER_RESIDUAL_M_S
 
     def __post_init__(self) -> None:
         if self.scenes not in SCENE_TYPES:
@@ -115,6 +119,8 @@ class DatasetOptions:
             raise DatasetError("need 1 <= min_objects <= max_objects")
         if not 0.0 <= self.recipe_fraction <= 1.0:
             raise DatasetError("recipe_fraction must be in [0, 1]")
+        if not 0 < self.solver_residual < 1:
+            raise DatasetError("solver_residual must be in (0, 1) m/s")
         if self.recipe_fraction > 0 and self.scenes != "isolated":
             raise DatasetError("recipe_fraction applies to isolated scenes only")
         try:
@@ -142,9 +148,20 @@ class DatasetOptions:
         start = shard * self.shard_size
         return range(start, min(start + self.shard_size, self.images))
 
+    def as_dict(self) -> dict:
+        """Plain form for the manifest.
+
+        The solver residual is left out at its default, so manifests written before that
+        option existed still match.
+        """
+        values = asdict(self)
+        if self.solver_residual == SOLVER_RESIDUAL_M_S:
+            del values["solver_residual"]
+        return values
+
     @classmethod
     def from_dict(cls, values: dict) -> DatasetOptions:
-        """Options from their ``asdict`` form (unknown keys are an error)."""
+        """Options from their ``as_dict`` form (unknown keys are an error)."""
         names = {f.name for f in fields(cls)}
         unknown = set(values) - names
         if unknown:
@@ -174,6 +191,7 @@ def make_env(options: DatasetOptions):
         image_size=options.image_size,
         noise=options.noise,
         observation_keys=("depth", "segmentation"),
+        solver_residual=options.solver_residual,
     )
 
 
@@ -234,7 +252,7 @@ class LabellingWorker(Worker):
     """Builds, observes and labels images of a dataset: one environment per worker process.
 
     Args:
-        options: The dataset's options (``asdict(DatasetOptions)``).
+        options: The dataset's options (``DatasetOptions.as_dict()``).
     """
 
     def __init__(self, options: dict) -> None:
@@ -353,7 +371,7 @@ def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: 
             manifest = json.loads(manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise DatasetError(f"{manifest_path}: unreadable manifest ({exc})") from None
-        if manifest.get("options") != asdict(options):
+        if manifest.get("options") != options.as_dict():
             raise DatasetError(f"{out} holds a dataset with other options; cannot resume it")
         if manifest.get("labeller", 1) != LABELLER_VERSION:
             raise DatasetError(
@@ -366,7 +384,7 @@ def prepare_output(out: Path, options: DatasetOptions, resume: bool, overwrite: 
     return {
         "format": FORMAT_VERSION,
         "labeller": LABELLER_VERSION,
-        "options": asdict(options),
+        "options": options.as_dict(),
         "versions": package_versions(),
         "object_names": [spec.name for spec in specs],
         "camera": _camera_record(options),
@@ -455,7 +473,7 @@ def generate_dataset(
     ship = shipment(executor, options.objects, None)
     results = map_workers(
         LabellingWorker,
-        ({**asdict(options), "objects": ship.objects},),
+        ({**options.as_dict(), "objects": ship.objects},),
         todo,
         executor,
         files=ship.files,
