@@ -355,3 +355,64 @@ def test_ceiling_of_a_clutter_protocol_is_a_clear_error(tiny, tmp_path):
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "isolated protocols only" in result.stderr
     assert not (tmp_path / "runs").exists()
+
+
+class RecordingPlanner:
+    """Aims at the image centre and records the optional hooks it is called with."""
+
+    name = "recording"
+
+    def __init__(self):
+        self.events = []
+
+    def reset(self):
+        self.events.append(("reset",))
+
+    def plan(self, observation, rng):
+        from graspbench.grasp import Grasp
+
+        h, w = observation.depth.shape
+        self.events.append(("plan",))
+        return [Grasp((w - 1) / 2, (h - 1) / 2, 0.0, w / 4)]
+
+    def observe(self, grasp, outcome):
+        self.events.append(("observe", grasp, outcome))
+
+
+def test_planner_hooks_are_called_in_order_with_each_attempts_outcome(tiny):
+    from graspbench.protocols.runner import play_unit, protocol_env
+
+    protocol = load_protocol(str(tiny / "tiny_clutter.toml"))
+    planner = RecordingPlanner()
+    env = protocol_env(protocol)
+    try:
+        rows = [
+            row
+            for unit in units_of(protocol)[:2]
+            for row in play_unit(env, planner, "recording", protocol, unit)
+        ]
+    finally:
+        env.close()
+    kinds = [event[0] for event in planner.events]
+    per_round = [sum(1 for r in rows if r["round"] == i) for i in (0, 1)]
+    assert min(per_round) >= 1 and sum(per_round) > 2  # two rounds, several attempts
+    assert kinds == [
+        kind for attempts in per_round for kind in ["reset", *["plan", "observe"] * attempts]
+    ]
+    observed = [event for event in planner.events if event[0] == "observe"]
+    for (_, grasp, outcome), row in zip(observed, rows, strict=True):
+        assert (grasp.u, grasp.v) == (row["u"], row["v"])
+        assert outcome.success == bool(row["success"])
+        assert outcome.collision == bool(row["collision"])
+        assert outcome.lift_height_m == row["lift_height_m"]
+
+
+class ObserveFails(RecordingPlanner):
+    def observe(self, grasp, outcome):
+        raise KeyError("no memory")
+
+
+def test_a_planner_whose_observe_raises_stops_the_run_with_the_trial_and_seed(tiny):
+    protocol = load_protocol(str(tiny / "tiny_isolated.toml"))
+    with pytest.raises(RunError, match=r"trial/round 0 \(seed \d+\) failed: KeyError: 'no memory'"):
+        run_protocol(protocol, f"{__name__}:ObserveFails", tiny / "observe", progress=False)

@@ -1,7 +1,10 @@
 """Grasp planners behind one small interface, looked up by name.
 
 A planner is built once (per worker) with no arguments and then called once per grasp:
-``planner.plan(observation, rng)`` returns image-space grasps, best first. Built-in names
+``planner.plan(observation, rng)`` returns image-space grasps, best first. Two optional
+methods let a planner use what a real robot may know (see :func:`reset_planner` and
+:func:`tell_outcome`): ``reset()`` before each trial or round, and ``observe(grasp,
+outcome)`` after each attempt with its :class:`Outcome`. Built-in names
 live in ``BUILTIN_PLANNERS``; ``package.module:ClassName`` loads any importable class, and
 installed packages can add names through the ``graspbench.planners`` entry-point group.
 """
@@ -45,8 +48,23 @@ class Observation:
     segmentation: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Outcome:
+    """What a robot can measure of an executed grasp, told to ``planner.observe``.
+
+    Attributes:
+        success: The object was lifted and held.
+        collision: The gripper touched something before it began to close.
+        lift_height_m: How far the grasped object rose (m; about 0 when nothing was lifted).
+    """
+
+    success: bool
+    collision: bool
+    lift_height_m: float
+
+
 class Planner(Protocol):
-    """The planner interface."""
+    """The planner interface (``reset`` and ``observe`` are optional, see the module)."""
 
     name: str
 
@@ -58,6 +76,20 @@ class Planner(Protocol):
             rng: The only source of randomness a planner may use.
         """
         ...
+
+
+def reset_planner(planner: object) -> None:
+    """Call the planner's optional ``reset()``: a new trial or round begins."""
+    reset = getattr(planner, "reset", None)
+    if callable(reset):
+        reset()
+
+
+def tell_outcome(planner: object, grasp: Grasp, outcome: Outcome) -> None:
+    """Call the planner's optional ``observe(grasp, outcome)`` after an attempt."""
+    observe = getattr(planner, "observe", None)
+    if callable(observe):
+        observe(grasp, outcome)
 
 
 def _builtin() -> dict[str, Callable[[], Planner]]:

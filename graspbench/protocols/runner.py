@@ -25,7 +25,7 @@ from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 from graspbench.outputs import prepare_folder, replaced_on_success
 from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
-from graspbench.planners import Observation, load_planner
+from graspbench.planners import Observation, Outcome, load_planner, reset_planner, tell_outcome
 from graspbench.planners.check import check_planner, synthetic_observation
 from graspbench.protocols.progress import Progress
 from graspbench.protocols.spec import Protocol
@@ -182,6 +182,7 @@ def play_unit(
     options = {"object": unit.object} if unit.object else None
     obs, info = env.reset(seed=unit.seed, options=options)
     scene_objects = len(info["objects"])
+    reset_planner(planner)
     rows: list[dict] = []
     done = False
     while not done:
@@ -194,6 +195,8 @@ def play_unit(
             before_step(len(rows), grasp)
         action = np.array([grasp.u, grasp.v, grasp.angle, grasp.width], dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
+        outcome = Outcome(bool(reward > 0), bool(info["collision"]), float(info["lift_height"]))
+        tell_outcome(planner, grasp, outcome)
         done = terminated or truncated or protocol.kind == "isolated"
         end = ""
         if done and protocol.kind == "isolated":
