@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspbench.outputs import replaced_on_success
+
 PANEL_SIZE_IN = (4.2, 4.0)
 """Width and height of one panel (inches)."""
 DPI = 120
@@ -35,7 +37,7 @@ def draw_grids(
         panels: Titles and tallies, drawn left to right.
         row_key: The manifest column of the grid's rows (``difficulty``).
         column_key: The manifest column of its columns (``complexity``).
-        out: The PNG to write (its folder is created).
+        out: The PNG to write (its folder is created; replaced only once complete).
 
     Returns:
         ``out``.
@@ -73,6 +75,7 @@ def draw_grids(
         figure.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="success rate")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, bbox_inches="tight")
+    with replaced_on_success(out) as partial:
+        figure.savefig(partial, format="png", bbox_inches="tight")
     plt.close(figure)
     return out

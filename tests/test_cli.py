@@ -190,3 +190,36 @@ def test_options_come_from_the_settings_dataclasses_and_their_docstrings():
     dataset = argparse.ArgumentParser()
     add_fields(dataset, DatasetOptions, DATASET_FIELDS)
     assert from_args(DatasetOptions, dataset.parse_args([]), DATASET_FIELDS) == DatasetOptions()
+
+
+def test_bench_planner_specs_keep_a_module_class_name_and_read_options():
+    from graspbench.cli.options import planner_specs
+
+    assert planner_specs("random,examples.my_planner:HighestPointPlanner") == [
+        ("random", {}),
+        ("examples.my_planner:HighestPointPlanner", {}),
+    ]
+    assert planner_specs("mlgsl:channels_last=true:top=3,pkg.mod:Cls:width=0.5") == [
+        ("mlgsl", {"channels_last": True, "top": 3}),
+        ("pkg.mod:Cls", {"width": 0.5}),
+    ]
+    assert planner_specs("") == []
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (("bench", "--planners", "mlgsl:top"), "cannot import planner 'mlgsl:top'"),
+        (("bench", "--planners", "mlgsl:top=3:deep"), "expected KEY=VALUE"),
+        (("bench", "--planners", ":top=3"), "names no planner"),
+        (("bench", "--solver-residual", "2"), "2.0 m/s is not below 1"),
+        (
+            ("run", "--planner", "random", "--protocol", "ci", "--solver-residual", "0"),
+            "not positive",
+        ),
+    ],
+)
+def test_bad_bench_and_solver_arguments_are_one_line_errors(args, message, run_cli):
+    result = run_cli(*args)
+    assert result.returncode == 2 and message in result.stderr
+    assert result.stderr.count("\n") == 1 and result.stdout == ""

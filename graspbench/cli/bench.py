@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from graspbench.cli.options import add_workers, names, planner_option, positive, positive_float
+from graspbench.cli.options import add_workers, names, planner_specs, positive, solver_residual
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
@@ -15,16 +15,13 @@ DEFAULT_BENCH_PLANNERS = "random,mlgsl,mlgsl:channels_last=true,ggcnn2,ggcnn2:ch
 """The shipped planners, the learned ones in their checkpoints' layout and channels-last."""
 
 
-def _planner_spec(text: str) -> tuple[str, dict]:
-    """``NAME[:KEY=VALUE...]`` -> the planner's name and its constructor options."""
-    name, *pairs = text.split(":")
-    return name, dict(planner_option(pair) for pair in pairs)
-
-
 def _bench(args: argparse.Namespace) -> int:
     from graspbench import bench
+    from graspbench.planners import planner_factory
 
     baseline = bench.load_bench_report(args.baseline) if args.baseline else None
+    for name, _ in args.planners:  # an unknown planner fails now, not after the other figures
+        planner_factory(name)
     figures: list[bench.Figure] = []
 
     def report(result) -> None:
@@ -40,7 +37,7 @@ def _bench(args: argparse.Namespace) -> int:
                 args.label_images, args.workers, args.label_scenes, solver_residual=residual
             )
         )
-    for name, options in map(_planner_spec, names(args.planners)):
+    for name, options in args.planners:
         report(
             bench.bench_planner(
                 name, args.plan_calls, args.objects, args.image_size, options=options
@@ -112,9 +109,11 @@ def register(commands) -> None:
     add_workers(bench, default=2, what="worker processes of the labelling benchmark")
     bench.add_argument(
         "--planners",
+        type=planner_specs,
         default=DEFAULT_BENCH_PLANNERS,
         help="comma-separated planners whose CTPG is timed, each NAME or "
-        "NAME:KEY=VALUE[:KEY=VALUE] with constructor options ('' skips; default: %(default)s)",
+        "NAME:KEY=VALUE[:KEY=VALUE] with constructor options; NAME may be "
+        "package.module:ClassName ('' skips; default: %(default)s)",
     )
     bench.add_argument(
         "--plan-calls",
@@ -124,7 +123,7 @@ def register(commands) -> None:
     )
     bench.add_argument(
         "--solver-residual",
-        type=positive_float,
+        type=solver_residual,
         metavar="M_S",
         help="time the physics, the attempts, the labelling and the protocols with this solver "
         "threshold "

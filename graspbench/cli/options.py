@@ -124,6 +124,31 @@ def positive_float(text: str) -> float:
     return value
 
 
+def solver_residual(text: str) -> float:
+    """An argument type: the solver's early-stopping threshold, in (0, 1) m/s."""
+    value = positive_float(text)
+    if not value < 1:
+        raise argparse.ArgumentTypeError(f"{value} m/s is not below 1")
+    return value
+
+
+def planner_specs(text: str) -> list[tuple[str, dict]]:
+    """An argument type: comma-separated ``NAME[:KEY=VALUE...]`` -> (name, options) pairs.
+
+    NAME may itself hold a colon (``package.module:ClassName``): the pieces after it that
+    hold ``=`` are the options.
+    """
+    specs = []
+    for item in names(text):
+        pieces = item.split(":")
+        first_option = next((i for i, piece in enumerate(pieces) if "=" in piece), len(pieces))
+        name = ":".join(pieces[:first_option])
+        if not name:
+            raise argparse.ArgumentTypeError(f"'{item}' names no planner")
+        specs.append((name, dict(planner_option(piece) for piece in pieces[first_option:])))
+    return specs
+
+
 def positive(minimum: int):
     """An argument type: a whole number of at least ``minimum``."""
 
@@ -179,7 +204,7 @@ def add_protocol_arguments(parser: argparse.ArgumentParser, clutter: bool = True
     parser.add_argument("--seed", type=positive(0), help="override the protocol's base seed")
     parser.add_argument(
         "--solver-residual",
-        type=positive_float,
+        type=solver_residual,
         metavar="M_S",
         help="override the physics solver's early-stopping threshold (m/s; default: the "
         "protocol's, PyBullet's 1e-7); changes outcomes, see docs/performance.md",

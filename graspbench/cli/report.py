@@ -6,11 +6,10 @@ import argparse
 from pathlib import Path
 
 from graspbench.cli.options import positive
-from graspbench.protocols.compare import ReportError
 
 
 def _report(args: argparse.Namespace) -> int:
-    from graspbench.protocols.compare import grid_of, grid_report, markdown_report
+    from graspbench.protocols.compare import ReportError, grid_of, grid_report, markdown_report
     from graspbench.protocols.tables import TRIALS
 
     if args.grid_picture and not args.grid:

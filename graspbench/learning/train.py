@@ -29,7 +29,6 @@ from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
 from graspbench.learning.models import (
     build_model,
     count_parameters,
-    input_memory_format,
     network_input,
 )
 from graspbench.provenance import package_versions
@@ -103,7 +102,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
         "loss": args.loss,
         "q_activation": q_activation,
         "labels_per_image": args.labels_per_image,
-        LAYOUT_KEY: input_memory_format(model) == torch.channels_last,
+        LAYOUT_KEY: args.channels_last,
         "image_size": int(data.options["image_size"]),
         "parameters": count_parameters(model),
         "dataset": {
