@@ -400,7 +400,7 @@ def bench_planner(
     Raises:
         PlannerError: An unknown planner or a bad checkpoint.
     """
-    from graspbench.planners import Observation, load_planner
+    from graspbench.planners import Observation, attach_simulation, load_planner, reset_planner
 
     instance = load_planner(planner, options)
     env = PlanarGraspEnv(objects=objects, image_size=image_size, noise=True)
@@ -410,6 +410,8 @@ def bench_planner(
         for i in range(calls):
             obs, info = env.reset(seed=seed + i)
             observation = Observation(depth=obs["depth"], intrinsics=info["intrinsics"])
+            reset_planner(instance)
+            attach_simulation(instance, env, np.random.SeedSequence([seed, i]))
             start = time.perf_counter()
             instance.plan(observation, rng)
             samples.append(time.perf_counter() - start)

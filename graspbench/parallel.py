@@ -158,6 +158,29 @@ def shipment(executor: Executor, objects: str, options: Mapping[str, Any] | None
     return Shipment(objects=objects, options=options, files=files, env_vars=env_vars)
 
 
+def map_shipped(
+    worker_class: type[Worker],
+    fields: Mapping[str, Any],
+    items: Iterable[Any],
+    executor: Executor,
+    *args: Any,
+) -> Iterator[Any]:
+    """:func:`map_workers` for a job whose first argument is a dict with an ``objects`` set.
+
+    The object set is shipped to the executor's workers (:func:`shipment`) and the job's
+    ``fields`` point at their copy; ``args`` follow ``fields`` in the worker's constructor.
+    """
+    ship = shipment(executor, str(fields["objects"]), None)
+    return map_workers(
+        worker_class,
+        ({**fields, "objects": ship.objects}, *args),
+        items,
+        executor,
+        files=ship.files,
+        env_vars=ship.env_vars,
+    )
+
+
 def unit_seed(seed: int, index: int) -> int:
     """The seed of work unit ``index``: independent streams from one base seed."""
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])

@@ -31,6 +31,7 @@ from graspbench import __version__
 from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 from graspbench.outputs import replaced_on_success
+from graspbench.planners import is_privileged
 from graspbench.protocols.runner import format_value, play_unit, protocol_env, units_of
 from graspbench.protocols.spec import Protocol
 from graspbench.protocols.tables import (
@@ -176,6 +177,25 @@ def _planner_for(config: dict, rows: list[dict]) -> tuple[object, str]:
         return RowPlanner(rows), "recorded grasps"
 
 
+class _Unrecorded:
+    """A privileged planner whose own trial executions (the oracle's) are not filmed."""
+
+    def __init__(self, planner: object, quiet: list[bool]) -> None:
+        self._planner = planner
+        self._quiet = quiet
+
+    def __getattr__(self, name: str):
+        return getattr(self._planner, name)
+
+    def plan(self, observation, rng) -> list[Grasp]:
+        """The planner's grasps, with frame recording paused while it tries candidates."""
+        self._quiet[0] = True
+        try:
+            return self._planner.plan(observation, rng)  # type: ignore[attr-defined]
+        finally:
+            self._quiet[0] = False
+
+
 class _View:
     """Renders the third-person view and composes frames."""
 
@@ -268,8 +288,13 @@ def replay(
     recording = Recording()
     view = _View(env)
     current = [-1]
+    quiet = [False]
+    if is_privileged(planner):
+        planner = _Unrecorded(planner, quiet)
 
     def on_step(step: int) -> None:
+        if quiet[0]:
+            return
         if gui:
             time.sleep(GUI_STEP_S)
         closing = env.scene.gripper.closing and current[0] not in recording.closing_frames

@@ -72,7 +72,8 @@ def _read(path):
 
 
 def _without_timing(rows):
-    return [{k: v for k, v in row.items() if k != TIMING} for row in rows]
+    """Rows without the timing and the run folder (which names the --runs folder)."""
+    return [{k: v for k, v in row.items() if k not in (TIMING, "folder")} for row in rows]
 
 
 def test_grids_follow_the_paper():
@@ -299,3 +300,38 @@ def test_clutter_ablation_trains_on_each_dataset_and_runs_a_clutter_protocol(
     for row in rows:
         assert row["sim_protocol"] == "ci_clutter" and row["sim_removal_rate"] != ""
         assert 0.0 <= float(row["sim_collision_free_ratio"]) <= 1.0
+
+
+def test_a_two_seed_grid_with_patience_resumes_from_its_cache_to_identical_tables(
+    tmp_path, small_dataset
+):
+    from graspbench.experiments.claims import SUMMARY_COLUMNS, summary_rows
+    from graspbench.experiments.paper import summary_path
+
+    settings = _settings(small_dataset, tmp_path / "runs", epochs=3, patience=1)
+    table = tmp_path / "p.csv"
+    rows = run_table(SPECS[:1], settings, table, "x", progress=False, seeds=[0, 1])
+    first = _read(table)
+    for row in first:
+        folder = run_folder(SPECS[0], replace(settings, seed=int(row["seed"])))
+        assert row["folder"] == str(folder) and f"-e3p1-s{row['seed']}-ci" in folder.name
+        log = _read(folder / "model.csv")  # the epoch log stops at the patience rule
+        assert int(row["epochs"]) == len(log) <= 3
+        assert int(row["best_epoch"]) == max(int(r["epoch"]) for r in log if r["best"] == "1")
+        assert int(row["epochs"]) == 3 or int(row["epochs"]) - int(row["best_epoch"]) == 1
+    summary = _read(summary_path(table))
+    assert list(summary[0]) == list(SUMMARY_COLUMNS) and summary[0]["seeds"] == "2"
+    expected = summary_rows(rows)[0]
+    assert float(summary[0]["top1_mean"]) == pytest.approx(expected["top1_mean"], abs=1e-4)
+    # Cut the table after its first row: the rerun reuses both runs and writes it again.
+    table.write_text("".join(table.read_text().splitlines(keepends=True)[:2]))
+    stamps = [
+        (run_folder(SPECS[0], replace(settings, seed=s)) / "model.pt").stat().st_mtime_ns
+        for s in (0, 1)
+    ]
+    run_table(SPECS[:1], settings, table, "x", progress=False, seeds=[0, 1])
+    assert _read(table) == first
+    assert stamps == [
+        (run_folder(SPECS[0], replace(settings, seed=s)) / "model.pt").stat().st_mtime_ns
+        for s in (0, 1)
+    ]

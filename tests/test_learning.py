@@ -371,7 +371,10 @@ def test_shipped_checkpoints_load_and_say_how_they_were_trained(name, arch, loss
     planner = load_planner(name)
     depth = np.full((64, 64), 0.5, dtype=np.float32)
     depth[20:40, 28:36] = 0.45
-    grasps = planner.plan(Observation(depth, {}), np.random.default_rng(0))
+    from graspbench.sim.camera import CameraIntrinsics
+
+    intrinsics = CameraIntrinsics.for_view(64).as_dict()
+    grasps = planner.plan(Observation(depth, intrinsics), np.random.default_rng(0))
     assert len(grasps) == 5
 
 

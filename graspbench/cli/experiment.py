@@ -14,7 +14,15 @@ from graspbench.cli.options import (
 from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
 from graspbench.learning.config import INITS
 
-SETTINGS_FIELDS = ("runs", "epochs", "physical_images", "scale_images", "init", "overwrite")
+SETTINGS_FIELDS = (
+    "runs",
+    "epochs",
+    "patience",
+    "physical_images",
+    "scale_images",
+    "init",
+    "overwrite",
+)
 """The ``ExperimentSettings`` fields declared from the dataclass; the others need a rule
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
 SETTINGS_FLAGS = {
@@ -39,8 +47,9 @@ def _experiment(args: argparse.Namespace) -> int:
         ) from None
     if not seeds:
         raise ExperimentError("--seeds names no seed")
-    trained_rows = args.name != "planners" or any(
-        name not in planners.SHIPPED for name in names(args.planners)
+    trained_rows = args.name not in ("planners", "claims") or (
+        args.name == "planners"
+        and any(name not in planners.SHIPPED for name in names(args.planners))
     )
     if args.data is None and trained_rows:
         raise ExperimentError(
@@ -118,12 +127,26 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
     return run
 
 
+def _claims(args, settings, seeds, command) -> tuple[list[dict], Path]:
+    from graspbench.experiments import claims, paper
+    from graspbench.experiments.grid import write_rows
+
+    table = args.table or claims.CLAIMS_TABLE
+    verdicts = write_rows(table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs))
+    markdown = claims.claims_markdown(verdicts)
+    Path(table).with_suffix(".md").write_text(markdown)
+    print(markdown, end="")
+    paper.write_command(table, command)
+    return verdicts, table
+
+
 EXPERIMENTS = {
     "labels": _paper_experiment(_labels_grid, "LABELS_TABLE", plot=True),
     "sam": _paper_experiment(_sam_grid, "SAM_TABLE"),
     "clutter": _paper_experiment(_clutter_grid, "CLUTTER_TABLE"),
     "init": _paper_experiment(_init_grid, "INIT_TABLE", every_init=True),
     "planners": _planners,
+    "claims": _claims,
 }
 """Each experiment by name: (args, settings, seeds, command) -> (rows written, table)."""
 
@@ -145,7 +168,9 @@ def register(commands) -> None:
         "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
         "data on the clutter protocol (results/clutter_ablation.csv); init: the plateau-bound "
         "MLGSL runs and a control under each initialisation (results/init.csv); planners: "
-        "every planner on every protocol (results/planners.csv)",
+        "every planner on every protocol (results/planners.csv); claims: the paper's claims "
+        "decided by written rules from those tables, pooled over their seeds "
+        "(results/claims.csv and .md; trains nothing)",
     )
     experiment.add_argument(
         "--data",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from graspbench.cli.options import positive
+from graspbench.cli.options import add_workers, positive
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -27,6 +27,10 @@ def _report(args: argparse.Namespace) -> int:
         panels = [(str(run), grid_of(run, row_key, column_key)) for run in args.runs]
         picture = draw_grids(panels, row_key, column_key, args.grid_picture)
         print(f"grid picture written to {picture}")
+    if args.causes:
+        causes = _causes(args.runs, args.workers)
+        print(causes, end="")
+        table += causes
     if args.out:
         args.out.write_text(table)
     if args.gallery:
@@ -36,6 +40,23 @@ def _report(args: argparse.Namespace) -> int:
             for sheet in gallery(run, args.gallery, args.gallery_count, args.gallery_successes):
                 print(f"gallery written to {sheet}")
     return 0
+
+
+def _causes(runs: list[Path], workers: int) -> str:
+    """Each isolated non-oracle run's per-object wins and causes of loss (``--causes``)."""
+    from graspbench.protocols.compare import is_oracle_run, same_units
+    from graspbench.protocols.failures import analyse_failures, cause_table
+
+    oracles = [run for run in runs if is_oracle_run(run)]
+    text = ""
+    for run in runs:
+        if run in oracles:
+            continue
+        oracle = next((o for o in oracles if same_units(o, run)), None)
+        causes = analyse_failures(run, workers)
+        text += f"\n{run}: wins and causes of loss per object\n\n"
+        text += cause_table(run, causes, oracle)
+    return text
 
 
 def register(commands) -> None:
@@ -73,4 +94,12 @@ def register(commands) -> None:
     report.add_argument(
         "--gallery-successes", action="store_true", help="also a sheet of the first successes"
     )
+    report.add_argument(
+        "--causes",
+        action="store_true",
+        help="isolated runs: also rebuild every lost trial and find its cause (collided, too "
+        "narrow, misrotated, misplaced) by varying the grasp at its centre; cached in the "
+        "run's causes.csv; an oracle run among the runs adds its wins per object",
+    )
+    add_workers(report, what="worker processes of --causes")
     report.set_defaults(handler=_report)

@@ -15,15 +15,22 @@ from graspbench.cli.options import (
     add_workers,
     executor_of,
     planner_options,
+    positive,
     protocol_from_args,
     safe_name,
 )
+from graspbench.planners.oracle import DEFAULT_CANDIDATES
 
 
 def _run(args: argparse.Namespace) -> int:
-    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.runner import RunError, run_protocol
 
     protocol = protocol_from_args(args)
+    options = planner_options(args)
+    if args.candidates is not None:
+        if args.planner != "oracle":
+            raise RunError("--candidates is the oracle's option (--planner oracle)")
+        options["candidates"] = args.candidates
     out = args.out or Path(DEFAULT_RUNS) / f"{safe_name(protocol.name)}-{safe_name(args.planner)}"
     try:
         run_protocol(
@@ -33,7 +40,7 @@ def _run(args: argparse.Namespace) -> int:
             args.workers,
             args.resume,
             args.overwrite,
-            planner_options=planner_options(args),
+            planner_options=options or None,
             executor=executor_of(args),
         )
     except KeyboardInterrupt:
@@ -71,5 +78,11 @@ def register(commands) -> None:
     add_executor_arguments(run)
     run.add_argument("--out", type=Path, help=f"output folder (default: {DEFAULT_RUNS}/...)")
     add_planner_arguments(run)
+    run.add_argument(
+        "--candidates",
+        type=positive(1),
+        help="oracle: candidate grasps it may execute per attempt (default: "
+        f"{DEFAULT_CANDIDATES}, as graspbench ceiling)",
+    )
     add_resume_overwrite(run, "run")
     run.set_defaults(handler=_run)

@@ -34,7 +34,7 @@ from graspbench.dataset.storage import (
     shard_name,
 )
 from graspbench.outputs import prepare_folder, replaced_on_success, write_text_atomically
-from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
+from graspbench.parallel import Executor, Worker, map_shipped, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
 from graspbench.sim.objectsets import object_set
@@ -470,15 +470,7 @@ def generate_dataset(
     start = time.perf_counter()
     seconds_before = float(manifest.get("seconds", 0.0))
     labels_now = attempts_now = 0
-    ship = shipment(executor, options.objects, None)
-    results = map_workers(
-        LabellingWorker,
-        ({**options.as_dict(), "objects": ship.objects},),
-        todo,
-        executor,
-        files=ship.files,
-        env_vars=ship.env_vars,
-    )
+    results = map_shipped(LabellingWorker, options.as_dict(), todo, executor)
     try:
         for record in results:
             shard = record["index"] // options.shard_size

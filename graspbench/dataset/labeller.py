@@ -332,6 +332,9 @@ class Labeller:
         self._state = world.p.saveState()
         self._bodies = [world.table_id, *world.objects]
         self._body_of_index = {obj.index + 1: body for body, obj in world.objects.items()}
+        self._positions = {
+            body: np.array(world.p.getBasePositionAndOrientation(body)[0]) for body in world.objects
+        }
 
     @classmethod
     def for_scene(cls, scene: Scene, observation: dict) -> Labeller:
@@ -360,6 +363,16 @@ class Labeller:
     def restore(self) -> None:
         """Put the scene back exactly as it was saved."""
         self.world.p.restoreState(stateId=self._state)
+
+    def disturbance(self, target: int) -> float:
+        """Largest distance (m) any object but ``target`` has moved since the state was saved."""
+        p = self.world.p
+        moved = [
+            float(np.linalg.norm(np.array(p.getBasePositionAndOrientation(body)[0]) - start))
+            for body, start in self._positions.items()
+            if body != target
+        ]
+        return max(moved, default=0.0)
 
     def target_of(self, grasp: Grasp) -> int | None:
         """Body id of the object under the grasp centre, else None."""

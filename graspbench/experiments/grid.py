@@ -72,6 +72,7 @@ ROW_COLUMNS = (
     "sim_removal_rate",
     "sim_collision_free_ratio",
     "train_seconds",
+    "folder",
 )
 """Columns of an experiment table. Rates are fractions. ``images`` counts the training
 images used (those with at least one label); Top-1/Top-5 and the width and angle errors are
@@ -80,7 +81,8 @@ on every validation image with all its labels; ``accuracy``/``recall``/``precisi
 ``physical_top1`` is the share of those images whose best grasp succeeded at the chosen
 ``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson
 95 % interval, removal rate (clutter-type protocols only) and share of attempts without a
-collision; ``train_seconds`` (the only timing) is the whole training."""
+collision; ``train_seconds`` (the only timing) is the whole training; ``folder`` the run's
+folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
 
 
 class ExperimentError(GraspbenchError, ValueError):
@@ -141,6 +143,9 @@ class ExperimentSettings:
         widths: Width scales tried when choosing a run's scale.
         init: Weight initialisation of every run (one of ``INITS``); a run folder's name
             says it when it is not PyTorch's default.
+        patience: Stop a run once this many epochs in a row brought no better validation
+            score, ``epochs`` being the cap (None: every run trains ``epochs``); a run
+            folder's name says it when set.
     """
 
     data: Path
@@ -155,8 +160,11 @@ class ExperimentSettings:
     overwrite: bool = False
     widths: tuple[float, ...] = WIDTH_SCALES
     init: str = DEFAULT_INIT
+    patience: int | None = None
 
     def __post_init__(self) -> None:
+        if self.patience is not None and self.patience < 1:
+            raise ExperimentError(f"patience must be at least 1 epoch, got {self.patience}")
         if self.init not in INITS:
             raise ExperimentError(f"unknown init '{self.init}': valid are {', '.join(INITS)}")
         if self.epochs < 1 or self.workers < 1:
@@ -174,7 +182,8 @@ def run_folder(spec: RunSpec, settings: ExperimentSettings) -> Path:
     """Where a run's checkpoint, epoch log, protocol tables and ``result.json`` live."""
     sim = Path(settings.protocol).stem + (f"_{settings.objects}" if settings.objects else "")
     init = "" if settings.init == DEFAULT_INIT else f"-init_{settings.init}"
-    return Path(settings.runs) / f"{spec.name}{init}-e{settings.epochs}-s{settings.seed}-{sim}"
+    budget = f"e{settings.epochs}" + (f"p{settings.patience}" if settings.patience else "")
+    return Path(settings.runs) / f"{spec.name}{init}-{budget}-s{settings.seed}-{sim}"
 
 
 def run_data(spec: RunSpec, settings: ExperimentSettings) -> Path:
@@ -196,6 +205,8 @@ def run_key(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict
         "widths": list(settings.widths),
         "protocol": settings.protocol,
         "objects": settings.objects,
+        # Only when set, so that the runs cached before the rule existed keep their key.
+        **({"patience": settings.patience} if settings.patience is not None else {}),
     }
 
 
@@ -250,6 +261,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
             images=spec.images,
             threads=1,
             width_weight=width_weight(spec.loss),
+            patience=settings.patience,
         ),
         progress=False,
     )
@@ -288,7 +300,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "loss": spec.loss,
         "labels_per_image": spec.labels_per_image,
         "images": meta["dataset"]["train_images"],
-        "epochs": settings.epochs,
+        "epochs": trained.meta.get("epochs_run", settings.epochs),
         "seed": settings.seed,
         "init": settings.init,
         "best_epoch": meta["metrics"]["epoch"],
@@ -372,7 +384,9 @@ def run_grid(
     hashes = {spec: manifest_hash(read_manifest(run_data(spec, settings))) for spec in specs}
     cached = {spec: _cached_row(spec, settings, hashes[spec]) for spec in specs}
     todo = [(spec, settings, hashes[spec]) for spec in specs if cached[spec] is None]
-    return _rows(specs, cached, todo, settings.workers, progress)
+    folders = [str(run_folder(spec, settings)) for spec in specs]
+    rows = _rows(specs, cached, todo, settings.workers, progress)
+    return ({**row, "folder": folder} for row, folder in zip(rows, folders, strict=True))
 
 
 def _rows(specs, cached, todo, workers, progress) -> Iterator[dict]:

@@ -18,6 +18,7 @@ from pathlib import Path
 from statistics import mean
 
 from graspbench.dataset.storage import read_manifest
+from graspbench.experiments.claims import SUMMARY_COLUMNS, summary_rows
 from graspbench.experiments.grid import (
     ROW_COLUMNS,
     ExperimentSettings,
@@ -110,7 +111,8 @@ def run_table(
         command: The command line, written to ``<table stem>.command``.
         progress: Show a progress bar.
         seeds: Repeat the runs with each seed, one block of rows per seed (default: the
-            settings' seed only).
+            settings' seed only); ``<table stem>.summary.csv`` gets each run's mean and
+            standard deviation over them.
         inits: Repeat the runs (of each seed) with each initialisation, one block of rows
             each (default: the settings' initialisation only).
     """
@@ -122,8 +124,14 @@ def run_table(
         for init in inits
     ]
     rows = write_rows(table, ROW_COLUMNS, chain.from_iterable(grids))
+    write_rows(summary_path(table), SUMMARY_COLUMNS, summary_rows(rows))
     write_command(table, command)
     return rows
+
+
+def summary_path(table: Path) -> Path:
+    """``<table stem>.summary.csv``: the table's mean and sd over seeds, one row per run."""
+    return Path(table).with_suffix(".summary.csv")
 
 
 def write_command(table: Path, command: str) -> Path:

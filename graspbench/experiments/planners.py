@@ -70,8 +70,10 @@ SHIPPED = {
     "random": PlannerEntry("random", "random"),
     "ggcnn2": PlannerEntry("ggcnn2", "ggcnn2", loss="imgmse", labels_per_image=16, epochs=8),
     "mlgsl": PlannerEntry("mlgsl", "mlgsl", loss="mlgsl", labels_per_image=2, epochs=20),
+    "oracle": PlannerEntry("oracle", "oracle"),
 }
-"""The registry's planners with their shipped checkpoints (epochs: see the model cards)."""
+"""The registry's planners with their shipped checkpoints (epochs: see the model cards); the
+``oracle`` is privileged (it tries grasps in the simulator) and bounds the others."""
 TRAINED = {
     "ggcnn2-k16": RunSpec("imgmse", 16, arch="ggcnn2"),
     "ggcnn2-k2": RunSpec("imgmse", 2, arch="ggcnn2"),

@@ -4,7 +4,9 @@ A planner is built once (per worker) with no arguments and then called once per 
 ``planner.plan(observation, rng)`` returns image-space grasps, best first. Two optional
 methods let a planner use what a real robot may know (see :func:`reset_planner` and
 :func:`tell_outcome`): ``reset()`` before each trial or round, and ``observe(grasp,
-outcome)`` after each attempt with its :class:`Outcome`. Built-in names
+outcome)`` after each attempt with its :class:`Outcome`. A privileged planner (the
+``oracle``, ``privileged = True``) may also define ``attach(env, seeds)``, through which
+the runner hands it the simulator (:func:`attach_simulation`). Built-in names
 live in ``BUILTIN_PLANNERS``; ``package.module:ClassName`` loads any importable class, and
 installed packages can add names through the ``graspbench.planners`` entry-point group.
 """
@@ -92,8 +94,30 @@ def tell_outcome(planner: object, grasp: Grasp, outcome: Outcome) -> None:
         observe(grasp, outcome)
 
 
+def attach_simulation(planner: object, env, seeds: np.random.SeedSequence) -> None:
+    """Hand a privileged planner the environment of the unit that begins (others: nothing).
+
+    Only planners that declare ``privileged = True`` and define ``attach(env, seeds)`` get
+    it: the simulator is what an ordinary planner must never see.
+
+    Args:
+        planner: The planner.
+        env: The protocol's environment, just reset to the unit's scene.
+        seeds: The unit's candidate seeds (those ``graspbench ceiling`` draws from).
+    """
+    attach = getattr(planner, "attach", None)
+    if getattr(planner, "privileged", False) is True and callable(attach):
+        attach(env, seeds)
+
+
+def is_privileged(planner: object) -> bool:
+    """Whether a planner uses the simulator (an oracle, not a baseline on equal terms)."""
+    return getattr(planner, "privileged", False) is True
+
+
 def _builtin() -> dict[str, Callable[[], Planner]]:
     from graspbench.planners.learned import GGCNN2Planner, LearnedPlanner, MLGSLPlanner
+    from graspbench.planners.oracle import OraclePlanner
     from graspbench.planners.random_planner import RandomPlanner
 
     return {
@@ -101,6 +125,7 @@ def _builtin() -> dict[str, Callable[[], Planner]]:
         "mlgsl": MLGSLPlanner,
         "ggcnn2": GGCNN2Planner,
         "learned": LearnedPlanner,
+        "oracle": OraclePlanner,
     }
 
 

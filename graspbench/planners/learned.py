@@ -2,7 +2,11 @@
 
 The network predicts dense maps from the depth image; grasps are the peaks of the
 smoothed quality map (local-maximum suppression), best first, or with
-``selection="sample"`` pixels drawn in proportion to Q (the paper's sampling model).
+``selection="sample"`` pixels drawn in proportion to Q (the paper's sampling model). Two
+optional filters (``graspbench.planners.filters``) skip grasps a real robot can tell are
+bad: ``footprint_filter`` those whose finger pads would land on something, and
+``avoid_repeats`` a grasp at the place of a failure of this trial or round that has not
+changed since.
 """
 
 from __future__ import annotations
@@ -13,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from graspbench.grasp import Grasp
-from graspbench.planners import Observation
+from graspbench.planners import Observation, Outcome
+from graspbench.planners.filters import FailureMemory, footprint_blocked, table_depth
 from graspbench.planners.selection import (
     DEFAULT_WIDTH_SCALE,
     SELECTIONS,
@@ -34,6 +39,8 @@ def models_root() -> Path:
 
 
 DEFAULT_CHECKPOINTS = {"mlgsl": "mlgsl.pt", "ggcnn2": "ggcnn2.pt"}
+FILTER_POOL = 32
+"""Grasps drawn from the maps for the filters to choose from (best first)."""
 
 
 class LearnedPlanner:
@@ -53,6 +60,10 @@ class LearnedPlanner:
             in PyTorch's default layout; the maps differ by float rounding only, but a
             rounding difference in a width can change the physics of a grasp. None: the
             layout the checkpoint was trained in (see ``load_checkpoint``).
+        footprint_filter: Skip grasps whose finger pads land on something in the depth
+            image above the fingertips' final height (None: the planner's default).
+        avoid_repeats: Skip a grasp centred where an attempt of this trial or round failed
+            while the depth image around it is unchanged (None: the planner's default).
     """
 
     name = "learned"
@@ -60,6 +71,10 @@ class LearnedPlanner:
     """The network this planner's name stands for (None: whatever the checkpoint holds)."""
     default_checkpoint: str | None = None
     default_width_scale: float = DEFAULT_WIDTH_SCALE
+    default_footprint_filter = False
+    default_avoid_repeats = True
+    """On: paired on ``clutter`` it raised both planners' removals (docs/benchmark.md); an
+    isolated trial's single attempt is the same grasp either way."""
 
     def __init__(
         self,
@@ -69,6 +84,8 @@ class LearnedPlanner:
         threads: int | None = 1,
         width_scale: float | None = None,
         channels_last: bool | None = None,
+        footprint_filter: bool | None = None,
+        avoid_repeats: bool | None = None,
     ) -> None:
         import torch
 
@@ -96,6 +113,13 @@ class LearnedPlanner:
         self.selection = selection
         self.top = top
         self.width_scale = float(width_scale)
+        self.footprint_filter = bool(
+            self.default_footprint_filter if footprint_filter is None else footprint_filter
+        )
+        self.avoid_repeats = bool(
+            self.default_avoid_repeats if avoid_repeats is None else avoid_repeats
+        )
+        self.memory = FailureMemory()
 
     def maps(self, depth: np.ndarray):
         """The smoothed grasp maps of a depth image (H, W), metres (see ``GraspMaps``)."""
@@ -104,9 +128,36 @@ class LearnedPlanner:
         return predict(self.model, self.meta, depth).widened(self.width_scale)
 
     def plan(self, observation: Observation, rng: np.random.Generator) -> list[Grasp]:
-        """The best grasps of the observation's depth image, best first."""
-        maps = self.maps(observation.depth)
-        return select_grasps(maps, self.top, self.selection, rng)
+        """The best grasps of the observation's depth image, best first (filtered, if on)."""
+        depth = observation.depth
+        maps = self.maps(depth)
+        if not (self.footprint_filter or self.avoid_repeats):
+            return select_grasps(maps, self.top, self.selection, rng)
+        pool = select_grasps(maps, max(self.top, FILTER_POOL), self.selection, rng)
+        failed = self.memory.unchanged(depth) if self.avoid_repeats else []
+        fresh = [g for g in pool if not FailureMemory.repeats(g, failed)]
+        clear = fresh
+        if self.footprint_filter:
+            fx = float(observation.intrinsics["fx"])
+            table = table_depth(depth)
+            clear = []
+            for grasp in fresh:  # best first: only as many as are returned are checked
+                if not footprint_blocked(grasp, depth, fx, table):
+                    clear.append(grasp)
+                    if len(clear) == self.top:
+                        break
+        self.memory.seen(depth)
+        # Nothing passes both: a fresh grasp before a repeat, the maps' best before nothing.
+        return (clear or fresh or pool)[: self.top]
+
+    def reset(self) -> None:
+        """A new trial or round: forget the failures of the last one."""
+        self.memory.clear()
+
+    def observe(self, grasp: Grasp, outcome: Outcome) -> None:
+        """Remember a failed grasp (with ``avoid_repeats``)."""
+        if self.avoid_repeats:
+            self.memory.record(grasp, outcome.success)
 
 
 class MLGSLPlanner(LearnedPlanner):
@@ -118,6 +169,8 @@ class MLGSLPlanner(LearnedPlanner):
     default_width_scale = 1.15
     """Chosen on the validation images (see the model card): the smallest scale whose
     physical Top-1 equals the best of 1, 1.15, 1.3, 1.5 and 2."""
+    default_footprint_filter = True
+    """On: paired on ``isolated`` household it won 3 points more (docs/benchmark.md)."""
 
 
 class GGCNN2Planner(LearnedPlanner):

@@ -28,16 +28,15 @@ from graspbench.dataset.labeller import LabelConfig, Labeller, draw_candidates
 from graspbench.determinism import platform_fingerprint
 from graspbench.errors import GraspbenchError
 from graspbench.outputs import prepare_folder, replaced_on_success, write_text_atomically
-from graspbench.parallel import Executor, Worker, map_workers, shipment
+from graspbench.parallel import Executor, Worker, map_shipped
+from graspbench.planners.oracle import DEFAULT_CANDIDATES as ORACLE_CANDIDATES
 from graspbench.protocols.metrics import wilson_interval
-from graspbench.protocols.runner import Unit, protocol_env, units_of
+from graspbench.protocols.runner import CANDIDATE_STREAM, Unit, protocol_env, units_of
 from graspbench.protocols.spec import Protocol
 from graspbench.provenance import package_versions
 
-DEFAULT_CANDIDATES = 96
-"""Candidate grasps executed per trial scene."""
-CANDIDATE_STREAM = 3
-"""Stream of the candidates' generator, apart from the runner's planner stream."""
+DEFAULT_CANDIDATES = ORACLE_CANDIDATES
+"""Candidate grasps executed per trial scene (the oracle's default too)."""
 PER_TRIAL = "per_trial.csv"
 PER_OBJECT = "per_object.csv"
 CONFIG = "config.json"
@@ -170,15 +169,7 @@ def measure_ceiling(
     done = {r.trial for r in records}
     units = [u for u in units_of(protocol) if u.index not in done]
     executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
-    ship = shipment(executor, protocol.objects, None)
-    results = map_workers(
-        CeilingWorker,
-        ({**protocol.as_dict(), "objects": ship.objects}, candidates),
-        units,
-        executor,
-        files=ship.files,
-        env_vars=ship.env_vars,
-    )
+    results = map_shipped(CeilingWorker, protocol.as_dict(), units, executor, candidates)
     if progress:
         results = tqdm(results, total=len(units), desc=f"ceiling {protocol.name}", unit="trial")
     with open(out / PER_TRIAL, "a", newline="") as handle:

@@ -27,6 +27,7 @@ from graspbench.protocols.metrics import (
     mcnemar_exact,
     mean_interval,
     paired_difference_interval,
+    ratio_interval,
     signed_rank_p,
 )
 from graspbench.protocols.tables import (
@@ -47,6 +48,8 @@ ALPHA = 0.05
 """Significance level of the paired tests."""
 PLATFORM = "platform"
 """The key of a run's platform fingerprint in ``config.json``."""
+ORACLE = "oracle"
+"""The privileged planner whose runs the others' shares are taken of."""
 
 
 class ReportError(GraspbenchError, ValueError):
@@ -218,13 +221,8 @@ def _physics_difference(a: dict | None, b: dict | None) -> str:
     return ", ".join(changed)
 
 
-def paired_comparison(a: Path, b: Path) -> PairedComparison:
-    """Compare run ``b`` with run ``a`` unit by unit.
-
-    Raises:
-        ReportError: If a folder holds no run, the runs used different protocols or seeds,
-            or they share no finished unit.
-    """
+def _paired_units(a: Path, b: Path) -> tuple[list[int], dict, dict, bool, str]:
+    """The finished units two runs share: indices, rows of each, clutter-type, physics."""
     load_summary(a), load_summary(b)
     protocol_a, protocol_b = _config_of(a).get("protocol"), _config_of(b).get("protocol")
     physics = _physics_difference(protocol_a, protocol_b)
@@ -245,17 +243,65 @@ def paired_comparison(a: Path, b: Path) -> PairedComparison:
         if units_a[index][0]["seed"] != units_b[index][0]["seed"]:
             raise ReportError(f"unit {index} has another seed in {a} than in {b}")
     clutter = units_a[common[0]][-1]["end"] in ("cleared", "failure_limit")
+    return common, units_a, units_b, clutter, physics
+
+
+def _score(rows: list[dict]) -> int:
+    """A unit's score: objects removed in a round, 1 for a won trial (its successes)."""
+    return sum(int(r["success"]) for r in rows)
+
+
+def paired_comparison(a: Path, b: Path) -> PairedComparison:
+    """Compare run ``b`` with run ``a`` unit by unit.
+
+    Raises:
+        ReportError: If a folder holds no run, the runs used different protocols or seeds,
+            or they share no finished unit.
+    """
+    return pooled_comparison([(a, b)])
+
+
+def pooled_comparison(pairs: list[tuple[Path, Path]]) -> PairedComparison:
+    """Compare B with A over the units of several pairs of runs, pooled.
+
+    Each pair is two runs of one protocol and seed (for example one training seed's A and B
+    checkpoints); their shared units are paired as in :func:`paired_comparison`, and the
+    pairs' units are pooled into one test, so several seeds decide one comparison.
+
+    Raises:
+        ReportError: As :func:`paired_comparison`, for any pair, or pairs of both kinds.
+    """
+    if not pairs:
+        raise ReportError("no pair of runs to compare")
+    scores_a: list[int] = []
+    scores_b: list[int] = []
+    placed = 0
+    kinds = set()
+    physics = ""
+    for a, b in pairs:
+        common, units_a, units_b, clutter, physics = _paired_units(a, b)
+        kinds.add(clutter)
+        scores_a += [_score(units_a[i]) for i in common]
+        scores_b += [_score(units_b[i]) for i in common]
+        placed += sum(int(units_a[i][0]["scene_objects"]) for i in common)
+    if len(kinds) > 1:
+        raise ReportError("cannot pool isolated and clutter-type runs")
+    return _compared(scores_a, scores_b, kinds.pop(), placed, physics)
+
+
+def _compared(
+    won_a: list[int], won_b: list[int], clutter: bool, placed: int, physics: str
+) -> PairedComparison:
+    """The paired test of per-unit scores (successes of a trial, removals of a round)."""
     if clutter:
-        removed_a = [sum(int(r["success"]) for r in units_a[i]) for i in common]
-        removed_b = [sum(int(r["success"]) for r in units_b[i]) for i in common]
-        differences = [float(y - x) for x, y in zip(removed_a, removed_b, strict=True)]
+        differences = [float(y - x) for x, y in zip(won_a, won_b, strict=True)]
         mean, low, high = mean_interval(differences)
         return PairedComparison(
             kind="clutter",
-            units=len(common),
-            a_score=sum(removed_a),
-            b_score=sum(removed_b),
-            total=sum(int(units_a[i][0]["scene_objects"]) for i in common),
+            units=len(won_a),
+            a_score=sum(won_a),
+            b_score=sum(won_b),
+            total=placed,
             only_a=sum(d < 0 for d in differences),
             only_b=sum(d > 0 for d in differences),
             difference=mean,
@@ -264,25 +310,76 @@ def paired_comparison(a: Path, b: Path) -> PairedComparison:
             p_value=signed_rank_p(differences),
             physics=physics,
         )
-    won_a = [int(units_a[i][-1]["success"]) for i in common]
-    won_b = [int(units_b[i][-1]["success"]) for i in common]
     cells = Counter(zip(won_a, won_b, strict=True))
     only_a, only_b = cells[(1, 0)], cells[(0, 1)]
-    low, high = paired_difference_interval(only_a, only_b, len(common))
+    low, high = paired_difference_interval(only_a, only_b, len(won_a))
     return PairedComparison(
         kind="isolated",
-        units=len(common),
+        units=len(won_a),
         a_score=sum(won_a),
         b_score=sum(won_b),
-        total=len(common),
+        total=len(won_a),
         only_a=only_a,
         only_b=only_b,
-        difference=(only_b - only_a) / len(common),
+        difference=(only_b - only_a) / len(won_a),
         low=low,
         high=high,
         p_value=mcnemar_exact(only_a, only_b),
         physics=physics,
     )
+
+
+@dataclass(frozen=True)
+class OracleShare:
+    """What a planner wins of what the oracle wins, on the same units.
+
+    Attributes:
+        units: Trials or rounds both runs finished.
+        planner_score: The planner's successes (isolated) or objects removed (clutter).
+        oracle_score: The oracle's, over the same units.
+        share: ``planner_score / oracle_score``.
+        low: Lower end of its 95 % paired-bootstrap interval.
+        high: Upper end.
+    """
+
+    units: int
+    planner_score: int
+    oracle_score: int
+    share: float
+    low: float
+    high: float
+
+    def describe(self) -> str:
+        """``61.0 % [57.4, 64.6] (329/539)``."""
+        if math.isnan(self.share):
+            return f"- (the oracle won nothing in {plural(self.units, 'unit')})"
+        return (
+            f"{100 * self.share:.1f} % [{100 * self.low:.1f}, {100 * self.high:.1f}] "
+            f"({self.planner_score}/{self.oracle_score})"
+        )
+
+
+def oracle_share(oracle: Path, run: Path) -> OracleShare:
+    """The share of the oracle's successes or removals that ``run`` achieves, paired.
+
+    Raises:
+        ReportError: As :func:`paired_comparison`.
+    """
+    common, units_o, units_r, _, _ = _paired_units(oracle, run)
+    mine = [float(_score(units_r[i])) for i in common]
+    best = [float(_score(units_o[i])) for i in common]
+    share, low, high = ratio_interval(mine, best)
+    return OracleShare(len(common), int(sum(mine)), int(sum(best)), share, low, high)
+
+
+def same_units(a: Path, b: Path) -> bool:
+    """Whether two run folders ran the same protocol and seed (so they pair)."""
+    return _units_of(_config_of(a).get("protocol")) == _units_of(_config_of(b).get("protocol"))
+
+
+def is_oracle_run(folder: Path) -> bool:
+    """Whether the run's planner is the privileged oracle."""
+    return _config_of(folder).get("planner") == ORACLE
 
 
 def markdown_report(folders: list[Path]) -> str:
@@ -291,11 +388,13 @@ def markdown_report(folders: list[Path]) -> str:
     Failures are broken down as in ``tables.failure_causes``: collided before closing, and
     repeats of the previous failed attempt of the round.
     """
+    oracles = [folder for folder in folders if is_oracle_run(folder)]
+    share_head = " share of the oracle (95 % CI) |" if oracles else ""
     lines = [
         "| run | planner | protocol | objects | attempts | success rate (95 % CI) "
         "| removal rate | CTPG median ms | collision-free | failures | collided before "
-        "closing | repeated a failed grasp | paired with the first run |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"closing | repeated a failed grasp | paired with the first run |{share_head}",
+        "| --- " * (13 + bool(oracles)) + "|",
     ]
     for position, folder in enumerate(folders):
         s = load_summary(folder)
@@ -308,8 +407,21 @@ def markdown_report(folders: list[Path]) -> str:
             f"{100 * s['ci_high']:.1f}) | {removal} | {s['ctpg_ms_median']:.2f} "
             f"| {100 * s['collision_free_ratio']:.1f} % | {f['failures']} | {f['collision']} "
             f"| {f['repeated']} | {paired} |"
+            + (f" {_share_cell(oracles, folder)} |" if oracles else "")
         )
     return "\n".join(lines) + "\n"
+
+
+def _share_cell(oracles: list[Path], folder: Path) -> str:
+    """The run's share of the first oracle run it pairs with (the oracle's own: '-')."""
+    if folder in oracles:
+        return "-"
+    for oracle in oracles:
+        try:
+            return oracle_share(oracle, folder).describe()
+        except ReportError:
+            continue
+    return "no oracle run of this protocol"
 
 
 def _paired_cell(first: Path, folder: Path) -> str:

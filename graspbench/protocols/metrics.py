@@ -91,3 +91,31 @@ def signed_rank_p(differences: list[float]) -> float:
     if not any(differences):
         return 1.0
     return float(wilcoxon(differences, zero_method="wilcox", alternative="two-sided").pvalue)
+
+
+BOOTSTRAP_RESAMPLES = 2000
+"""Resamples of a paired bootstrap interval."""
+BOOTSTRAP_SEED = 20261218
+"""Fixed seed of the bootstrap's generator, so a report is the same on every call."""
+
+
+def ratio_interval(
+    numerators: list[float], denominators: list[float], confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """sum(numerators) / sum(denominators) with a paired percentile-bootstrap interval.
+
+    Units (trials or rounds) are resampled with their pair of values, so the interval
+    holds what the pairing knows. NaN when the denominators sum to 0.
+    """
+    import numpy as np
+
+    num, den = np.asarray(numerators, float), np.asarray(denominators, float)
+    if len(num) == 0 or den.sum() == 0:
+        return math.nan, math.nan, math.nan
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    picks = rng.integers(0, len(num), size=(BOOTSTRAP_RESAMPLES, len(num)))
+    totals = den[picks].sum(axis=1)
+    ratios = num[picks].sum(axis=1)[totals > 0] / totals[totals > 0]
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(ratios, [tail, 100 - tail])
+    return float(num.sum() / den.sum()), float(low), float(high)

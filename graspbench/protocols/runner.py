@@ -25,7 +25,15 @@ from graspbench.errors import GraspbenchError
 from graspbench.grasp import Grasp
 from graspbench.outputs import prepare_folder, replaced_on_success
 from graspbench.parallel import Executor, Worker, map_workers, shipment, unit_seed
-from graspbench.planners import Observation, Outcome, load_planner, reset_planner, tell_outcome
+from graspbench.planners import (
+    Observation,
+    Outcome,
+    attach_simulation,
+    is_privileged,
+    load_planner,
+    reset_planner,
+    tell_outcome,
+)
 from graspbench.planners.check import check_planner, synthetic_observation
 from graspbench.protocols.progress import Progress
 from graspbench.protocols.spec import Protocol
@@ -66,6 +74,8 @@ COLUMNS = (
 ``success``/``failure`` (isolated), ``cleared`` or ``failure_limit`` (clutter)."""
 PLANNER_STREAM = 1
 """Spawn key separating the planner's random stream from the scene's."""
+CANDIDATE_STREAM = 3
+"""Spawn key of the candidate grasps that the ceiling and the oracle execute."""
 FLOAT_DIGITS = 6
 """Decimals of floats in ``trials.csv`` (micrometres, microradians, nanoseconds)."""
 
@@ -183,6 +193,9 @@ def play_unit(
     obs, info = env.reset(seed=unit.seed, options=options)
     scene_objects = len(info["objects"])
     reset_planner(planner)
+    attach_simulation(
+        planner, env, np.random.SeedSequence([protocol.seed, unit.index, CANDIDATE_STREAM])
+    )
     rows: list[dict] = []
     done = False
     while not done:
@@ -359,11 +372,10 @@ def run_protocol(
     """
     # Fail fast, before any file is written: an unknown or unbuildable planner (a missing
     # or corrupt checkpoint), one that breaks the planner contract, or a bad object set.
-    check_planner(
-        load_planner(planner, planner_options),
-        synthetic_observation(protocol.image_size),
-        name=planner,
-    )
+    built = load_planner(planner, planner_options)
+    if not is_privileged(built):
+        # A privileged planner (the oracle) plans only on a simulated scene.
+        check_planner(built, synthetic_observation(protocol.image_size), name=planner)
     object_set(protocol.objects)
     executor = executor or Executor(workers=workers)
     executor.require()

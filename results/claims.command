@@ -1,0 +1,1 @@
+graspbench experiment claims

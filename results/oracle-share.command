@@ -1,0 +1,1 @@
+for cell in isolated-household egad-egad clutter-household vgn-pile-vgn-pile vgn-packed-vgn-packed; do graspbench report results/planners/oracle/$cell results/planners/random/$cell results/planners/mlgsl/$cell results/planners/ggcnn2/$cell; echo; done > results/oracle-share.md

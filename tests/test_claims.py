@@ -1,0 +1,122 @@
+"""Summary rows over seeds and the claims' verdict rules, on hand-made tables."""
+
+import csv
+import json
+import statistics
+
+import pytest
+
+from graspbench.experiments.claims import (
+    COLLAPSE_FRACTION,
+    Claim,
+    ClaimError,
+    decide,
+    summary_rows,
+)
+from graspbench.protocols.runner import COLUMNS
+from graspbench.protocols.tables import summarise
+
+PROTOCOL = {"name": "hand", "kind": "isolated", "seed": 1}
+
+
+def _run(folder, wins):
+    """A hand-made isolated run: trial i won iff wins[i]."""
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"protocol": PROTOCOL, "planner": "x"}))
+    with open(folder / "trials.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        for i, won in enumerate(wins):
+            row = dict.fromkeys(COLUMNS, "0")
+            row.update(
+                protocol="hand",
+                objects="set",
+                planner="x",
+                seed=str(100 + i),
+                round=str(i),
+                object="cube",
+                target="cube",
+                success=str(int(won)),
+                scene_objects="1",
+                objects_left=str(1 - int(won)),
+                end="success" if won else "failure",
+            )
+            writer.writerow(row)
+    assert summarise(list(csv.DictReader(open(folder / "trials.csv"))))["attempts"] == len(wins)
+    return folder
+
+
+def _rows(tmp_path, name, top1s, wins_per_seed):
+    rows = []
+    for seed, (top1, wins) in enumerate(zip(top1s, wins_per_seed, strict=True)):
+        folder = _run(tmp_path / f"{name}-s{seed}" / "sim", wins).parent
+        rows.append(
+            {
+                "run": name,
+                "seed": str(seed),
+                "init": "kaiming",
+                "sim_protocol": "hand",
+                "sim_objects": "set",
+                "top1": str(top1),
+                "top5": str(top1 + 0.05),
+                "physical_top1": str(top1 - 0.1),
+                "sim_success_rate": str(sum(wins) / len(wins)),
+                "sim_removal_rate": "",
+                "folder": str(folder),
+            }
+        )
+    return rows
+
+
+def test_summary_rows_are_the_mean_and_sd_of_the_seed_rows(tmp_path):
+    rows = _rows(tmp_path, "a", [0.80, 0.84, 0.86], [[1, 0], [1, 1], [0, 0]])
+    rows += _rows(tmp_path, "b", [0.5], [[1, 1]])
+    a, b = summary_rows(rows)
+    assert (a["run"], a["seeds"], a["seed_list"]) == ("a", 3, "0 1 2")
+    assert a["top1_mean"] == pytest.approx(statistics.fmean([0.80, 0.84, 0.86]))
+    assert a["top1_sd"] == pytest.approx(statistics.stdev([0.80, 0.84, 0.86]))
+    assert a["sim_success_rate_mean"] == pytest.approx(0.5)
+    assert a["sim_removal_rate_mean"] is None and a["sim_removal_rate_sd"] is None
+    assert b["seeds"] == 1 and b["top1_sd"] is None and b["top1_mean"] == 0.5
+
+
+def _claim(rule):
+    return Claim("hand-made", "table.csv", "a", "b", rule)
+
+
+def test_each_rule_gives_its_verdict_on_hand_made_tables(tmp_path):
+    same = [[1, 0] * 20] * 3  # 40 trials a seed, half won
+    better = [[1, 1] * 20] * 3
+    # matches: the same outcomes, Top-1 within 0.03.
+    rows = _rows(tmp_path / "m", "a", [0.80, 0.82, 0.81], same)
+    rows += _rows(tmp_path / "m", "b", [0.82, 0.83, 0.80], same)
+    assert decide(_claim("matches"), rows)["verdict"] == "reproduced"
+    # Same outcomes, but Top-1 4 points apart: not a match.
+    far = _rows(tmp_path / "f", "a", [0.77, 0.78, 0.77], same) + rows[3:]
+    assert decide(_claim("matches"), far)["verdict"] == "not reproduced"
+    # A wins 60 more of 120 pooled trials than B: better, and B is worse than A.
+    rows = _rows(tmp_path / "b", "a", [0.8] * 3, better) + _rows(
+        tmp_path / "b", "b", [0.8] * 3, same
+    )
+    verdict = decide(_claim("better"), rows)
+    assert verdict["verdict"] == "reproduced" and verdict["seeds"] == 3
+    assert "+50.00 points" in verdict["paired"] and "120 units" in verdict["paired"]
+    assert decide(_claim("matches"), rows)["verdict"] == "not reproduced"
+    assert decide(_claim("not_worse"), rows)["verdict"] == "reproduced"
+    swapped = [{**r, "run": {"a": "b", "b": "a"}[r["run"]]} for r in rows]
+    assert decide(_claim("not_worse"), swapped)["verdict"] == "not reproduced"
+    assert decide(_claim("better"), swapped)["verdict"] == "not reproduced"
+    # collapses: Top-1 against the fraction of B's.
+    low = [
+        {**r, "top1": str(0.8 * COLLAPSE_FRACTION - 0.01)} if r["run"] == "a" else r for r in rows
+    ]
+    assert decide(_claim("collapses"), low)["verdict"] == "reproduced"
+    assert decide(_claim("collapses"), rows)["verdict"] == "not reproduced"
+
+
+def test_missing_runs_leave_a_claim_undecided_and_unknown_rules_are_refused(tmp_path):
+    rows = _rows(tmp_path, "a", [0.8], [[1, 0]])
+    verdict = decide(_claim("matches"), rows)
+    assert verdict["verdict"] == "undecided" and "b is not in the table" in verdict["why"]
+    with pytest.raises(ClaimError, match="unknown rule"):
+        _claim("wins")
