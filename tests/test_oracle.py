@@ -10,7 +10,12 @@ from conftest import TINY_CLUTTER, TINY_ISOLATED
 from graspbench.grasp import Grasp
 from graspbench.planners import Observation, Outcome, load_planner
 from graspbench.planners.check import TABLE_DEPTH_M, synthetic_observation
-from graspbench.planners.filters import MEMORY_RADIUS_PX, FailureMemory, footprint_blocked
+from graspbench.planners.filters import (
+    MEMORY_RADIUS_PX,
+    FailureMemory,
+    footprint_blocked,
+    footprints_blocked,
+)
 from graspbench.planners.oracle import OracleError, OraclePlanner
 from graspbench.protocols.ceiling import measure_ceiling
 from graspbench.protocols.runner import play_unit, protocol_env, run_protocol, units_of
@@ -138,6 +143,10 @@ def test_the_footprint_filter_rejects_a_finger_landing_on_the_box_beside_the_tar
     table_only = depth.copy()
     table_only[depth < TABLE_DEPTH_M - 0.05] = TABLE_DEPTH_M
     assert not footprint_blocked(towards_box, table_only, fx)
+    # One batch of grasps at several depths (pads of several sizes) decides as one by one.
+    on_box = Grasp(towards_box.u + 10, towards_box.v, 0.3, 8.0)
+    batch = [towards_box, along_box, on_box, Grasp(2.0, 2.0, 1.0, 30.0)]
+    assert footprints_blocked(batch, depth, fx) == [footprint_blocked(g, depth, fx) for g in batch]
 
 
 def test_failure_memory_forgets_a_place_only_when_it_changes():

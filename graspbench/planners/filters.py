@@ -40,60 +40,100 @@ CHANGED_SHARE = 0.25
 nudges its object a little, which leaves the place as bad as it was."""
 
 
-def _pad_pixels(grasp: Grasp, metres_per_px: float, side: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sample points (u, v) px covering one finger pad's footprint (side +1 or -1)."""
-    opening_px = min(grasp.width, MAX_OPENING_M / metres_per_px)
-    thickness = FINGER_THICKNESS_M / metres_per_px
-    half_width = FINGER_WIDTH_M / 2 / metres_per_px
-    steps = max(2, math.ceil(thickness) + 1)
-    along = np.linspace(opening_px / 2, opening_px / 2 + thickness, steps)
-    across = np.linspace(-half_width, half_width, max(2, math.ceil(2 * half_width) + 1))
-    axis = grasp.axis
-    normal = np.array([-axis[1], axis[0]])
-    t, s = np.meshgrid(along * side, across, indexing="ij")
-    u = grasp.u + axis[0] * t + normal[0] * s
-    v = grasp.v + axis[1] * t + normal[1] * s
-    return u.ravel(), v.ravel()
-
-
 def table_depth(depth: np.ndarray) -> float:
-    """The farthest reading of a depth image (m): the table under a top-down camera; 0 if none."""
+    """The farthest reading of a depth image (m): the table under a top-down camera; 0 if none.
+
+    With sensor noise this lies a few millimetres beyond the table's mean, which makes the
+    footprint check strict where the fingertips stop on the table (objects under 1 cm
+    tall): the filter was measured so; a robust table estimate would change outcomes and
+    must be measured before it replaces this one.
+    """
     return float(depth.max(initial=0.0))
+
+
+def _linspace(start: np.ndarray, stop: np.ndarray, num: int) -> np.ndarray:
+    """Rows of ``np.linspace(start[i], stop[i], num)``, computed as NumPy computes each."""
+    step = (stop - start) / (num - 1)
+    rows = np.arange(num, dtype=float)[None, :] * step[:, None] + start[:, None]
+    rows[:, -1] = stop
+    return rows
+
+
+def footprints_blocked(
+    grasps: list[Grasp], depth: np.ndarray, fx: float, table: float | None = None
+) -> list[bool]:
+    """Whether a finger pad of each grasp lands on something above its fingertip height.
+
+    Each pad is sampled on a grid (a point per pixel step, at least 2 x 2) over its
+    FINGER_THICKNESS_M x FINGER_WIDTH_M footprint just outside the opening. A pad is
+    blocked when more than FOOTPRINT_BLOCKED_SHARE of its readings stand FOOTPRINT_TOLERANCE_M
+    above the fingertips' final height: EPSILON_M below the centre's surface, or the table.
+
+    Args:
+        grasps: Image-space grasps (px, rad), their widths the executed openings.
+        depth: Depth image (H, W), metres along the optical axis (0: no reading).
+        fx: Focal length (px).
+        table: The table's depth (m; default :func:`table_depth`).
+    """
+    height, width = depth.shape
+    table = table_depth(depth) if table is None else table
+    blocked = [False] * len(grasps)
+    groups: dict[tuple[int, int], list[tuple[int, Grasp, float]]] = {}
+    for i, grasp in enumerate(grasps):
+        u0, v0 = grasp.pixel
+        if not (0 <= u0 < width and 0 <= v0 < height):
+            continue
+        centre = float(depth[v0, u0])
+        if centre <= 0 or table <= 0:
+            continue
+        metres_per_px = centre / fx
+        thickness = FINGER_THICKNESS_M / metres_per_px
+        half_width = FINGER_WIDTH_M / 2 / metres_per_px
+        shape = (max(2, math.ceil(thickness) + 1), max(2, math.ceil(2 * half_width) + 1))
+        groups.setdefault(shape, []).append((i, grasp, centre))
+    for (steps, lines), members in groups.items():
+        index = [i for i, _, _ in members]
+        centres = np.array([c for _, _, c in members])
+        scale = centres / fx  # metres per pixel at each centre
+        opening = np.minimum([g.width for _, g, _ in members], MAX_OPENING_M / scale)
+        pad_thickness = FINGER_THICKNESS_M / scale
+        pad_half_width = FINGER_WIDTH_M / 2 / scale
+        along = _linspace(opening / 2, opening / 2 + pad_thickness, steps)
+        across = _linspace(-pad_half_width, pad_half_width, lines)
+        angles = [g.angle for _, g, _ in members]
+        axis_u = np.array([math.cos(a) for a in angles])
+        axis_v = np.array([-math.sin(a) for a in angles])
+        centre_u = np.array([g.u for _, g, _ in members])
+        centre_v = np.array([g.v for _, g, _ in members])
+        # Fingertips end EPSILON_M below the centre's surface, or stop on the table; the
+        # threshold is compared in the image's precision, as a Python float would be.
+        tip = np.minimum(centres + EPSILON_M, table)
+        threshold = (tip - FOOTPRINT_TOLERANCE_M).astype(depth.dtype)
+        for side in (1, -1):
+            t = (along * side)[:, :, None]  # (grasps, along, across)
+            s = across[:, None, :]
+            u = centre_u[:, None, None] + axis_u[:, None, None] * t + (-axis_v)[:, None, None] * s
+            v = centre_v[:, None, None] + axis_v[:, None, None] * t + axis_u[:, None, None] * s
+            iu, iv = np.rint(u).astype(int), np.rint(v).astype(int)
+            inside = (iu >= 0) & (iu < width) & (iv >= 0) & (iv < height)
+            under = np.where(
+                inside, depth[np.clip(iv, 0, height - 1), np.clip(iu, 0, width - 1)], 0
+            )
+            read = inside & (under > 0)
+            high = read & (under < threshold[:, None, None])
+            counts = read.reshape(len(members), -1).sum(axis=1)
+            highs = high.reshape(len(members), -1).sum(axis=1)
+            for k, i in enumerate(index):
+                if counts[k] and highs[k] / counts[k] > FOOTPRINT_BLOCKED_SHARE:
+                    blocked[i] = True
+    return blocked
 
 
 def footprint_blocked(
     grasp: Grasp, depth: np.ndarray, fx: float, table: float | None = None
 ) -> bool:
-    """Whether a finger pad lands on something above the grasp's fingertip height.
-
-    Args:
-        grasp: Image-space grasp (px, rad), its width the executed opening.
-        depth: Depth image (H, W), metres along the optical axis (0: no reading).
-        fx: Focal length (px).
-        table: The table's depth (m; default :func:`table_depth`, passed in when many
-            grasps of one image are checked).
-    """
-    height, width = depth.shape
-    u0, v0 = grasp.pixel
-    if not (0 <= u0 < width and 0 <= v0 < height):
-        return False
-    centre = float(depth[v0, u0])
-    table = table_depth(depth) if table is None else table
-    if centre <= 0 or table <= 0:
-        return False
-    # Fingertips end EPSILON_M below the centre's surface, or stop on the table.
-    tip_depth = min(centre + EPSILON_M, table)
-    for side in (1, -1):
-        u, v = _pad_pixels(grasp, centre / fx, side)
-        iu, iv = np.rint(u).astype(int), np.rint(v).astype(int)
-        inside = (iu >= 0) & (iu < width) & (iv >= 0) & (iv < height)
-        under = depth[iv[inside], iu[inside]]
-        under = under[under > 0]
-        if under.size and np.mean(under < tip_depth - FOOTPRINT_TOLERANCE_M) > (
-            FOOTPRINT_BLOCKED_SHARE
-        ):
-            return True
-    return False
+    """Whether a finger pad of ``grasp`` lands on something (see :func:`footprints_blocked`)."""
+    return footprints_blocked([grasp], depth, fx, table)[0]
 
 
 @dataclass(frozen=True)

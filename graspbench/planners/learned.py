@@ -18,7 +18,7 @@ import numpy as np
 
 from graspbench.grasp import Grasp
 from graspbench.planners import Observation, Outcome
-from graspbench.planners.filters import FailureMemory, footprint_blocked, table_depth
+from graspbench.planners.filters import FailureMemory, footprints_blocked
 from graspbench.planners.selection import (
     DEFAULT_WIDTH_SCALE,
     SELECTIONS,
@@ -139,13 +139,8 @@ class LearnedPlanner:
         clear = fresh
         if self.footprint_filter:
             fx = float(observation.intrinsics["fx"])
-            table = table_depth(depth)
-            clear = []
-            for grasp in fresh:  # best first: only as many as are returned are checked
-                if not footprint_blocked(grasp, depth, fx, table):
-                    clear.append(grasp)
-                    if len(clear) == self.top:
-                        break
+            blocked = footprints_blocked(fresh, depth, fx)
+            clear = [g for g, bad in zip(fresh, blocked, strict=True) if not bad]
         self.memory.seen(depth)
         # Nothing passes both: a fresh grasp before a repeat, the maps' best before nothing.
         return (clear or fresh or pool)[: self.top]
