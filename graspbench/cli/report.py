@@ -17,6 +17,8 @@ def _report(args: argparse.Namespace) -> int:
     # A ceiling folder (no trials.csv) joins the grids only.
     runs = [run for run in args.runs if (run / TRIALS).is_file()] if args.grid else args.runs
     table = markdown_report(runs) if runs else ""
+    # Causes need rebuilt scenes; refuse what cannot be analysed before anything prints.
+    causes = _causes(args.runs, args.workers) if args.causes else ""
     if args.grid:
         table += "".join(grid_report(run, *args.grid) for run in args.runs)
     print(table, end="")
@@ -27,10 +29,8 @@ def _report(args: argparse.Namespace) -> int:
         panels = [(str(run), grid_of(run, row_key, column_key)) for run in args.runs]
         picture = draw_grids(panels, row_key, column_key, args.grid_picture)
         print(f"grid picture written to {picture}")
-    if args.causes:
-        causes = _causes(args.runs, args.workers)
-        print(causes, end="")
-        table += causes
+    print(causes, end="")
+    table += causes
     if args.out:
         args.out.write_text(table)
     if args.gallery:
@@ -45,9 +45,12 @@ def _report(args: argparse.Namespace) -> int:
 def _causes(runs: list[Path], workers: int) -> str:
     """Each isolated non-oracle run's per-object wins and causes of loss (``--causes``)."""
     from graspbench.protocols.compare import is_oracle_run, same_units
-    from graspbench.protocols.failures import analyse_failures, cause_table
+    from graspbench.protocols.failures import analyse_failures, cause_table, lost_trials
 
     oracles = [run for run in runs if is_oracle_run(run)]
+    for run in runs:
+        if run not in oracles:
+            lost_trials(run)  # a clutter-type run is refused before any analysis
     text = ""
     for run in runs:
         if run in oracles:

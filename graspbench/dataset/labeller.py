@@ -335,6 +335,8 @@ class Labeller:
         self._positions = {
             body: np.array(world.p.getBasePositionAndOrientation(body)[0]) for body in world.objects
         }
+        self.last_disturbance_m = 0.0
+        """How far the last fully executed attempt moved another object at most (m)."""
 
     @classmethod
     def for_scene(cls, scene: Scene, observation: dict) -> Labeller:
@@ -490,7 +492,9 @@ class Labeller:
 
         The grasp must be centred on an object, come down to it touching no other object
         (the descent sweep, then the attempt's descent), and lift it in the screen (and, with
-        ``config.confirm``, in the full execution). The scene is restored afterwards.
+        ``config.confirm``, in the full execution). The scene is restored afterwards;
+        ``last_disturbance_m`` holds how far the full execution moved the other objects (0
+        when it did not run).
 
         Args:
             grasp: The image-space grasp.
@@ -500,6 +504,7 @@ class Labeller:
         config = config or LabelConfig()
         stats = stats if stats is not None else LabelStats()
         clock = time.perf_counter
+        self.last_disturbance_m = 0.0
         world_grasp = lift_grasp(grasp, self.depth, self.camera)
         target = self.target_of(grasp)
         if world_grasp is None:
@@ -531,6 +536,7 @@ class Labeller:
         stats.confirmed += 1
         ok, steps = self.confirm(world_grasp, target, config.collision_free)
         stats.steps += steps
+        self.last_disturbance_m = self.disturbance(target)
         self.restore()
         stats.seconds["confirm"] += clock() - start
         return ok

@@ -25,19 +25,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from graspbench.errors import GraspbenchError
+from graspbench.experiments.grid import SIM_FOLDER
 
 MATCH_TOP1 = 0.03
 """Largest difference of mean Top-1 (fraction) for ``matches``."""
 COLLAPSE_FRACTION = 0.5
 """``collapses``: A's mean Top-1 is below this share of B's."""
-ALPHA = 0.05
-"""Significance level of the paired tests."""
 RULES = ("matches", "not_worse", "collapses", "better")
 SUMMARY_METRICS = ("top1", "top5", "physical_top1", "sim_success_rate", "sim_removal_rate")
 """Columns summarised over seeds: mean and sample standard deviation."""
 GROUP_COLUMNS = ("run", "init", "sim_protocol", "sim_objects")
 """What one summary row stands for: a run of one initialisation, evaluated on one protocol."""
-SIM_FOLDER = "sim"
 VERDICT_COLUMNS = (
     "claim",
     "table",
@@ -190,7 +188,7 @@ def decide(claim: Claim, rows: Sequence[dict], runs: Path = Path("results/runs")
         rows: Its table's rows (every seed).
         runs: Folder of the experiment's run folders (their simulated tables).
     """
-    from graspbench.protocols.compare import ReportError, pooled_comparison
+    from graspbench.protocols.compare import ALPHA, ReportError, pooled_comparison
 
     a = [r for r in rows if r["run"] == claim.a]
     b = [r for r in rows if r["run"] == claim.b]

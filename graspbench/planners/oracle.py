@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspbench.dataset.labeller import Candidate, LabelConfig, Labeller, draw_candidates
-from graspbench.grasp import Grasp, lift_grasp
+from graspbench.grasp import Grasp
 from graspbench.planners import Observation
 
 DEFAULT_CANDIDATES = 96
@@ -143,24 +143,12 @@ class OraclePlanner:
     def _try(
         self, labeller: Labeller, candidates: list[Candidate], config: LabelConfig
     ) -> list[Trial]:
-        screen_only = LabelConfig(
-            attempts=config.attempts, max_labels=config.max_labels, confirm=False
-        )
         trials: list[Trial] = []
         found = 0
         for candidate in candidates:
-            grasp = candidate.grasp
-            # Sweep and screen (restored afterwards); only what passes is executed in full.
-            if not labeller.attempt(grasp, screen_only):
-                trials.append(Trial(grasp, False, 0.0))
-                continue
-            world_grasp = lift_grasp(grasp, labeller.depth, labeller.camera)
-            target = labeller.target_of(grasp)
-            assert world_grasp is not None and target is not None
-            ok, _ = labeller.confirm(world_grasp, target, config.collision_free)
-            moved = labeller.disturbance(target)
-            labeller.restore()
-            trials.append(Trial(grasp, ok, moved))
+            ok = labeller.attempt(candidate.grasp, config)  # restored afterwards
+            moved = labeller.last_disturbance_m
+            trials.append(Trial(candidate.grasp, ok, moved))
             if ok:
                 found += 1
                 if moved < UNDISTURBED_M or found >= self.choices:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 Z_95 = 1.959963984540054
 """Two-sided 95 % normal quantile (Wilson interval)."""
 
@@ -107,8 +109,6 @@ def ratio_interval(
     Units (trials or rounds) are resampled with their pair of values, so the interval
     holds what the pairing knows. NaN when the denominators sum to 0.
     """
-    import numpy as np
-
     num, den = np.asarray(numerators, float), np.asarray(denominators, float)
     if len(num) == 0 or den.sum() == 0:
         return math.nan, math.nan, math.nan
