@@ -168,13 +168,21 @@ class RowPlanner:
 
 
 def _planner_for(config: dict, rows: list[dict]) -> tuple[object, str]:
-    """The run's own planner if it loads here, else the rows' grasps; and which it is."""
+    """The run's own planner, else the rows' grasps; and which it is.
+
+    The planner is used only if it loads here and reads the files the run recorded (the
+    same checkpoint).
+    """
     from graspbench.planners import load_planner
+    from graspbench.protocols.runner import planner_files
 
     try:
-        return load_planner(config["planner"], config.get("planner_options") or None), "planner"
+        planner = load_planner(config["planner"], config.get("planner_options") or None)
     except GraspbenchError:
         return RowPlanner(rows), "recorded grasps"
+    if planner_files(planner) != config.get("planner_files", {}):
+        return RowPlanner(rows), "recorded grasps"
+    return planner, "planner"
 
 
 class _Unrecorded:

@@ -1,1 +1,1 @@
-graspbench experiment labels --data data/balanced-5k --workers 2
+graspbench experiment labels --data data/balanced-5k --workers 2 --init pytorch

@@ -1,1 +1,1 @@
-graspbench experiment planners --data data/balanced-5k --workers 2
+graspbench experiment planners --data data/balanced-5k --workers 2 --init pytorch

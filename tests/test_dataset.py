@@ -169,6 +169,8 @@ def test_bad_options_are_rejected():
         DatasetOptions(scenes="shelf")
     with pytest.raises(DatasetError, match="min_objects"):
         DatasetOptions(min_objects=5, max_objects=3)
+    with pytest.raises(DatasetError, match="'heldout' is held out"):
+        DatasetOptions(objects="heldout")
 
 
 def test_info_describes_the_dataset(isolated):

@@ -156,15 +156,17 @@ def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path
 
 def test_each_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):
     default = _settings(small_dataset, tmp_path)
-    kaiming = _settings(small_dataset, tmp_path, init="kaiming")
-    assert run_folder(SPECS[0], kaiming).name.startswith(SPECS[0].name + "-init_kaiming-")
-    assert run_folder(SPECS[0], default).name.startswith(SPECS[0].name + "-e1-")
+    pytorch = _settings(small_dataset, tmp_path, init="pytorch")
+    assert default.init == "kaiming"
+    assert run_folder(SPECS[0], default).name.startswith(SPECS[0].name + "-init_kaiming-")
+    # PyTorch's initialisation keeps the folder names of the runs cached before He's.
+    assert run_folder(SPECS[0], pytorch).name.startswith(SPECS[0].name + "-e1-")
     rows = run_table(
         SPECS[:1], default, tmp_path / "i.csv", "x", progress=False, inits=["pytorch", "kaiming"]
     )
     assert [r["init"] for r in rows] == ["pytorch", "kaiming"]
     assert [r["init"] for r in _read(tmp_path / "i.csv")] == ["pytorch", "kaiming"]
-    assert run_folder(SPECS[0], default).is_dir() and run_folder(SPECS[0], kaiming).is_dir()
+    assert run_folder(SPECS[0], default).is_dir() and run_folder(SPECS[0], pytorch).is_dir()
     with pytest.raises(ExperimentError, match="unknown init"):
         _settings(small_dataset, tmp_path, init="xavier")
 
@@ -261,9 +263,8 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     bad = run_cli("experiment", "planners", *common, "--planners", "random,nope")
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr
-    for name, message in (("planners", "not planners"), ("init", "under each --init")):
-        other_init = run_cli("experiment", name, *common, "--init", "kaiming")
-        assert other_init.returncode == 2 and message in other_init.stderr
+    other_init = run_cli("experiment", "init", *common, "--init", "pytorch")
+    assert other_init.returncode == 2 and "under each --init" in other_init.stderr
     monkeypatch.chdir(tmp_path)
     missing = run_cli("experiment", "labels", "--data", tmp_path / "none")
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1

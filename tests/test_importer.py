@@ -183,8 +183,18 @@ def test_imported_sets_ship_with_their_provenance(set_name):
         assert spec.licence and spec.licence != "unknown"
         assert spec.convex_parts >= 1 and spec.collision_path.endswith("_collision.obj")
     readme = (folder / "README.md").read_text()
-    assert f"objects: {len(specs)} imported" in readme
+    # The held-out objects were moved out of vgn-train after its import.
+    moved = len(object_set("heldout")) if set_name == "vgn-train" else 0
+    assert f"objects: {len(specs) + moved} imported" in readme
     assert "graspbench objects import" in readme
+
+
+def test_held_out_objects_keep_their_provenance_and_left_every_training_pool():
+    held = object_set("heldout")
+    assert len(held) == 19
+    for spec in held:
+        assert spec.source and "redistributed by" in spec.source and spec.licence
+    assert not {spec.name for spec in held} & {spec.name for spec in object_set("vgn-train")}
 
 
 def test_egad_set_carries_its_grid_cells():
@@ -203,7 +213,7 @@ def test_egad_set_carries_its_grid_cells():
         ) == pytest.approx(0.8 * MAX_OPENING_M, rel=0.02)
 
 
-EVALUATION_SETS = ("household", "adversarial", "egad", "vgn-pile", "vgn-packed")
+EVALUATION_SETS = ("household", "adversarial", "egad", "vgn-pile", "vgn-packed", "heldout")
 """The sets protocols evaluate on: no training object may be one of their objects."""
 TRAINING_PREFIXES = ("pile_", "packed_")
 """The prefixes ``vgn-train``'s import gave its two sources' objects."""
@@ -225,7 +235,7 @@ def _file_hash(path: str) -> str:
 
 def test_vgn_training_objects_are_no_evaluation_object():
     training = object_set("vgn-train")
-    assert len(training) >= 400  # pile/train 303 + packed/train 114, less any left out
+    assert len(training) >= 380  # pile/train 303 + packed/train 114, less left out and held out
     assert {spec.name[: spec.name.index("_") + 1] for spec in training} == set(TRAINING_PREFIXES)
     names = {_source_name(spec.name) for spec in training}
     meshes = {_file_hash(spec.path) for spec in training}
@@ -234,8 +244,8 @@ def test_vgn_training_objects_are_no_evaluation_object():
         assert not meshes & {_file_hash(spec.path) for spec in evaluation}, set_name
         # VGN names its scans; graspbench's own recipe sets reuse common nouns (its
         # procedural banana is no YCB banana), so names are compared within VGN's sets.
-        if set_name.startswith("vgn-"):
-            assert not names & {spec.name for spec in evaluation}, set_name
+        if set_name.startswith("vgn-") or set_name == "heldout":
+            assert not names & {_source_name(spec.name) for spec in evaluation}, set_name
 
 
 def _shape_key(spec) -> tuple:

@@ -457,3 +457,30 @@ def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path,
     ]
     with pytest.raises(TrainingError, match="patience must be at least 1"):
         TrainArgs(data=".", out="x.pt", patience=0)
+
+
+def test_a_run_records_its_checkpoint_and_never_resumes_with_another(tmp_path):
+    import json
+
+    from conftest import TINY_ISOLATED
+
+    from graspbench.protocols.runner import RunError, run_protocol
+    from graspbench.protocols.spec import load_protocol
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY_ISOLATED)
+    protocol = load_protocol(str(spec))
+    path = tmp_path / "model.pt"
+    torch.manual_seed(0)
+    save_checkpoint(path, build_model("fcn"), _meta())
+    options = {"model": str(path)}
+    out = tmp_path / "run"
+    run_protocol(protocol, "learned", out, progress=False, planner_options=options)
+    recorded = json.loads((out / "config.json").read_text())["planner_files"]
+    assert recorded["checkpoint"] == "model.pt" and len(recorded["checkpoint_sha256"]) == 16
+    # The same checkpoint resumes (nothing left to do); another one at the same path does not.
+    run_protocol(protocol, "learned", out, resume=True, progress=False, planner_options=options)
+    torch.manual_seed(1)
+    save_checkpoint(path, build_model("fcn"), _meta())
+    with pytest.raises(RunError, match="other planner files"):
+        run_protocol(protocol, "learned", out, resume=True, progress=False, planner_options=options)

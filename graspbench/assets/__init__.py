@@ -9,6 +9,9 @@ BUILT_SETS = ("household", "adversarial", "train")
 """Shipped sets generated from graspbench's recipes (``objects build``)."""
 IMPORTED_SETS = ("egad", "vgn-pile", "vgn-packed", "vgn-train")
 """Shipped sets imported from the field's published meshes (``objects import``)."""
+HELD_OUT_SETS = ("heldout",)
+"""Shipped sets kept out of every training pool and every choice, to be evaluated once per
+checkpoint: objects moved out of an imported set (see ``objects/heldout/README.md``)."""
 SCALE_RULES = ("none", "egad")
 """How ``objects import`` sizes a mesh after its unit scale (see ``importer.egad_scale``)."""
 MASS_RULES = ("source", "density")

@@ -29,8 +29,9 @@ SETTINGS_FLAGS = {
     "physical_images": Flag(minimum=0),
     "init": Flag(
         choices=INITS,
-        help="labels, sam, clutter: weight initialisation of every run; other than the "
-        "default, run folders and rows say it; init uses each",
+        help="labels, sam, clutter and the trained rows of planners: weight "
+        "initialisation of every run (rows say it; run folders unless pytorch, the "
+        "default of the runs cached before He's); init uses each",
     ),
     "overwrite": Flag(help="Retrain runs and rerun protocol cells made with other settings"),
 }
@@ -75,8 +76,6 @@ def _experiment(args: argparse.Namespace) -> int:
 def _planners(args, settings, seeds, command) -> tuple[list[dict], Path]:
     from graspbench.experiments import paper, planners
 
-    if args.init != DEFAULT_INIT:
-        raise ExperimentError("--init applies to labels, sam and clutter, not planners")
     table = args.table or planners.PLANNERS_TABLE
     rows = planners.planner_table(names(args.planners), names(args.protocols), settings, table)
     paper.write_command(table, command)

@@ -9,7 +9,7 @@ from graspbench.cli.options import OneLineParser, add_workers
 
 
 def _objects_list(args: argparse.Namespace) -> int:
-    from graspbench.assets import IMPORTED_SETS
+    from graspbench.assets import HELD_OUT_SETS, IMPORTED_SETS
     from graspbench.sim.objectsets import SET_NAMES, object_set, shipped_set_size
 
     if args.set is not None:
@@ -21,6 +21,8 @@ def _objects_list(args: argparse.Namespace) -> int:
         origin = (
             "imported (objects import)"
             if name in IMPORTED_SETS
+            else "held out (moved out of an imported set)"
+            if name in HELD_OUT_SETS
             else "built from recipes (objects build)"
             if name in BUILT_SETS
             else "made in code"

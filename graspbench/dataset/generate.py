@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from graspbench.assets import HELD_OUT_SETS
 from graspbench.dataset.labeller import (
     LABELLER_VERSION,
     LabelConfig,
@@ -121,6 +122,11 @@ class DatasetOptions:
             raise DatasetError("recipe_fraction must be in [0, 1]")
         if not 0 < self.solver_residual < 1:
             raise DatasetError("solver_residual must be in (0, 1) m/s")
+        if self.objects in HELD_OUT_SETS:
+            raise DatasetError(
+                f"object set '{self.objects}' is held out: no dataset is made from it "
+                "(objects/heldout/README.md)"
+            )
         if self.recipe_fraction > 0 and self.scenes != "isolated":
             raise DatasetError("recipe_fraction applies to isolated scenes only")
         try:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from graspbench.errors import GraspbenchError
 from graspbench.experiments.grid import SIM_FOLDER
+from graspbench.learning.config import LEGACY_INIT
 
 MATCH_TOP1 = 0.03
 """Largest difference of mean Top-1 (fraction) for ``matches``."""
@@ -165,7 +166,8 @@ def sim_folder(row: dict, runs: Path) -> Path | None:
     """
     if row.get("folder"):
         return Path(row["folder"]) / SIM_FOLDER
-    init = "" if row.get("init", "pytorch") in ("", "pytorch") else f"-init_{row['init']}"
+    init = row.get("init") or LEGACY_INIT
+    init = "" if init == LEGACY_INIT else f"-init_{init}"
     pattern = f"{row['run']}{init}-e*-s{row['seed']}-{row['sim_protocol']}"
     found = sorted(p for p in Path(runs).glob(pattern) if (p / SIM_FOLDER).is_dir())
     return found[0] / SIM_FOLDER if len(found) == 1 else None

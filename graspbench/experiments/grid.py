@@ -24,6 +24,7 @@ from graspbench.learning.config import (
     ARCHITECTURES,
     DEFAULT_INIT,
     INITS,
+    LEGACY_INIT,
     LOSSES,
     SAM_PLACEMENTS,
 )
@@ -181,7 +182,7 @@ def width_weight(loss: str) -> float:
 def run_folder(spec: RunSpec, settings: ExperimentSettings) -> Path:
     """Where a run's checkpoint, epoch log, protocol tables and ``result.json`` live."""
     sim = Path(settings.protocol).stem + (f"_{settings.objects}" if settings.objects else "")
-    init = "" if settings.init == DEFAULT_INIT else f"-init_{settings.init}"
+    init = "" if settings.init == LEGACY_INIT else f"-init_{settings.init}"
     budget = f"e{settings.epochs}" + (f"p{settings.patience}" if settings.patience else "")
     return Path(settings.runs) / f"{spec.name}{init}-{budget}-s{settings.seed}-{sim}"
 

@@ -14,8 +14,11 @@ LOSSES = ("mlgsl", "imgmse", "pixmse", "mlgsl_log")
 INITS = ("pytorch", "kaiming")
 """Weight initialisations: PyTorch's layer defaults (what the shipped checkpoints used), or
 He/Kaiming normal for the ReLU layers with zero biases (see ``models.build_model``)."""
-DEFAULT_INIT = INITS[0]
-"""PyTorch's default initialisation, which every shipped checkpoint and cached run used."""
+LEGACY_INIT = INITS[0]
+"""PyTorch's initialisation, the default until He's: every run cached before then used it,
+so run folders name the initialisation only when it is another."""
+DEFAULT_INIT = INITS[1]
+"""He's initialisation, which keeps MLGSL runs off the uniform plateau (``experiment init``)."""
 
 
 class CheckpointError(GraspbenchError, ValueError):

@@ -121,6 +121,16 @@ class LearnedPlanner:
         )
         self.memory = FailureMemory()
 
+    def files(self) -> dict[str, str]:
+        """The checkpoint this planner runs, by file name and SHA-256 prefix (16 hex digits).
+
+        Recorded in a run's ``config.json``; a resume with another checkpoint is refused.
+        """
+        import hashlib
+
+        digest = hashlib.sha256(self.path.read_bytes()).hexdigest()[:16]
+        return {"checkpoint": self.path.name, "checkpoint_sha256": digest}
+
     def maps(self, depth: np.ndarray):
         """The smoothed grasp maps of a depth image (H, W), metres (see ``GraspMaps``)."""
         from graspbench.learning.checkpoint import predict

@@ -270,16 +270,32 @@ def format_value(value) -> str:
     return str(value)
 
 
-def config_of(protocol: Protocol, planner: str, planner_options: dict | None = None) -> dict:
-    """What ``config.json`` records: protocol, planner, options, objects, versions, platform."""
+def config_of(
+    protocol: Protocol,
+    planner: str,
+    planner_options: dict | None = None,
+    planner_files: dict | None = None,
+) -> dict:
+    """What ``config.json`` records: protocol, planner, options, objects, versions, platform.
+
+    ``planner_files`` is what a planner's optional ``files()`` reports (a checkpoint's
+    digest), recorded only when it reports something.
+    """
     return {
         "protocol": protocol.as_dict(),
         "objects_digest": object_set_digest(protocol.objects),
         "planner": planner,
         "planner_options": planner_options or {},
+        **({"planner_files": planner_files} if planner_files else {}),
         "versions": package_versions(),
         "platform": platform_fingerprint(),
     }
+
+
+def planner_files(planner) -> dict:
+    """The files a built planner's outcomes depend on, by digest (its optional ``files()``)."""
+    files = getattr(planner, "files", None)
+    return dict(files()) if callable(files) else {}
 
 
 def _completed_rows(path: Path) -> list[dict]:
@@ -323,6 +339,12 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             or stored.get("planner_options", {}) != config["planner_options"]
         ):
             raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
+        if stored.get("planner_files", {}) != config.get("planner_files", {}):
+            raise RunError(
+                f"{out} holds a run made with other planner files (another checkpoint, or one "
+                "made before checkpoints were recorded); resuming it would mix two models: "
+                "use --overwrite"
+            )
         stored_platform = stored.get("platform")
         if stored_platform and stored_platform.get("key") != config["platform"]["key"]:
             raise RunError(
@@ -380,7 +402,8 @@ def run_protocol(
     executor = executor or Executor(workers=workers)
     executor.require()
     units = units_of(protocol)
-    done = prepare_output(out, config_of(protocol, planner, planner_options), resume, overwrite)
+    config = config_of(protocol, planner, planner_options, planner_files(built))
+    done = prepare_output(out, config, resume, overwrite)
     todo = [unit for unit in units if unit.index not in done]
     trials = out / TRIALS
     new_file = not trials.exists()

@@ -25,7 +25,7 @@ import pybullet_data
 import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
-from graspbench.assets import BUILT_SETS, IMPORTED_SETS
+from graspbench.assets import BUILT_SETS, HELD_OUT_SETS, IMPORTED_SETS
 from graspbench.assets.meshes import (
     MESH_SUFFIXES,
     cached_decomposition,
@@ -46,7 +46,7 @@ from graspbench.sim.objects import (
 )
 from graspbench.sim.world import WORKSPACE_SIZE_M, vector3
 
-SHIPPED_SETS = (*BUILT_SETS, *IMPORTED_SETS)
+SHIPPED_SETS = (*BUILT_SETS, *IMPORTED_SETS, *HELD_OUT_SETS)
 """Sets whose files ship under ``objects/``."""
 SET_NAMES = ("primitives", *SHIPPED_SETS)
 MANIFEST = "manifest.csv"
