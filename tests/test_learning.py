@@ -484,3 +484,13 @@ def test_a_run_records_its_checkpoint_and_never_resumes_with_another(tmp_path):
     save_checkpoint(path, build_model("fcn"), _meta())
     with pytest.raises(RunError, match="other planner files"):
         run_protocol(protocol, "learned", out, resume=True, progress=False, planner_options=options)
+    # A run made before the record existed is reused when finished, never continued.
+    config = json.loads((out / "config.json").read_text())
+    del config["planner_files"]
+    (out / "config.json").write_text(json.dumps(config))
+    run_protocol(protocol, "learned", out, resume=True, progress=False, planner_options=options)
+    assert "planner_files" not in json.loads((out / "config.json").read_text())
+    rows = (out / "trials.csv").read_text().splitlines()
+    (out / "trials.csv").write_text("\n".join(rows[:-1]) + "\n")  # cut the last trial
+    with pytest.raises(RunError, match="unfinished run that recorded no planner files"):
+        run_protocol(protocol, "learned", out, resume=True, progress=False, planner_options=options)

@@ -311,8 +311,18 @@ def _has_rows(path: Path) -> bool:
         return sum(1 for _ in handle) > 1
 
 
-def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> set[int]:
+def prepare_output(
+    out: Path, config: dict, resume: bool, overwrite: bool, units: int | None = None
+) -> set[int]:
     """Create or reopen the output folder; the indices of units already done.
+
+    Args:
+        out: The run's folder.
+        config: What ``config.json`` is to record (see :func:`config_of`).
+        resume: Continue the run in ``out``.
+        overwrite: Replace the run in ``out``.
+        units: The protocol's number of units; a run that recorded no planner files is
+            reused only when it has them all (None: never).
 
     Raises:
         RunError: If the folder holds another run and neither flag allows it, or a resume
@@ -339,11 +349,13 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             or stored.get("planner_options", {}) != config["planner_options"]
         ):
             raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
-        if stored.get("planner_files", {}) != config.get("planner_files", {}):
+        # A run made before planner files were recorded cannot say which checkpoint made
+        # it: it may be reused when finished, never continued.
+        unrecorded = "planner_files" not in stored and "planner_files" in config
+        if not unrecorded and stored.get("planner_files", {}) != config.get("planner_files", {}):
             raise RunError(
-                f"{out} holds a run made with other planner files (another checkpoint, or one "
-                "made before checkpoints were recorded); resuming it would mix two models: "
-                "use --overwrite"
+                f"{out} holds a run made with other planner files (another checkpoint); "
+                "resuming it would mix two models: use --overwrite"
             )
         stored_platform = stored.get("platform")
         if stored_platform and stored_platform.get("key") != config["platform"]["key"]:
@@ -359,6 +371,14 @@ def prepare_output(out: Path, config: dict, resume: bool, overwrite: bool) -> se
             writer.writeheader()
             writer.writerows(rows)
         done = {int(row["round"]) for row in rows}
+        if unrecorded:
+            if units is None or len(done) < units:
+                raise RunError(
+                    f"{out} holds an unfinished run that recorded no planner files (made "
+                    "before checkpoints were recorded); finishing it might mix two models: "
+                    "use --overwrite"
+                )
+            return done  # finished: reused as it is, its record left as it was
     (out / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     return done
 
@@ -403,7 +423,7 @@ def run_protocol(
     executor.require()
     units = units_of(protocol)
     config = config_of(protocol, planner, planner_options, planner_files(built))
-    done = prepare_output(out, config, resume, overwrite)
+    done = prepare_output(out, config, resume, overwrite, units=len(units))
     todo = [unit for unit in units if unit.index not in done]
     trials = out / TRIALS
     new_file = not trials.exists()
