@@ -77,7 +77,7 @@ def _bottleneck_contrast(model: torch.nn.Module) -> float:
 @pytest.mark.parametrize("arch", ["fcn", "ggcnn2"])
 def test_kaiming_init_is_seeded_and_carries_the_scene_to_the_heads(arch):
     torch.manual_seed(0)
-    pytorch = build_model(arch)
+    pytorch = build_model(arch, init="pytorch")
     torch.manual_seed(0)
     kaiming = build_model(arch, init="kaiming")
     torch.manual_seed(0)
@@ -271,6 +271,9 @@ def test_a_tiny_model_overfits_four_images(tmp_path, small_dataset):
         val_fraction=0.0,
         # Fixed, so that the result does not depend on which tests set torch's threads.
         threads=2,
+        # The initialisation these settings memorise the images under (He's leaves one of
+        # the three unlearnt in 300 epochs at this learning rate).
+        init="pytorch",
     )
     # val_fraction 0: the validation split is empty, so score the training images directly.
     with pytest.raises(Exception, match="no image"):
