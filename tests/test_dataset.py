@@ -171,6 +171,10 @@ def test_bad_options_are_rejected():
         DatasetOptions(min_objects=5, max_objects=3)
     with pytest.raises(DatasetError, match="'heldout' is held out"):
         DatasetOptions(objects="heldout")
+    from graspbench.sim.objectsets import objects_root
+
+    with pytest.raises(DatasetError, match="is held out"):  # the same set named by its folder
+        DatasetOptions(objects=str(objects_root() / "heldout"))
 
 
 def test_info_describes_the_dataset(isolated):

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from graspbench.assets import HELD_OUT_SETS
 from graspbench.dataset.labeller import (
     LABELLER_VERSION,
     LabelConfig,
@@ -38,7 +37,7 @@ from graspbench.outputs import prepare_folder, replaced_on_success, write_text_a
 from graspbench.parallel import Executor, Worker, map_shipped, unit_seed
 from graspbench.provenance import package_versions
 from graspbench.sim.camera import DEFAULT_IMAGE_SIZE_PX
-from graspbench.sim.objectsets import object_set
+from graspbench.sim.objectsets import is_held_out, object_set
 from graspbench.sim.scenes import SceneBuildError
 from graspbench.sim.world import SOLVER_RESIDUAL_M_S
 
@@ -122,7 +121,7 @@ class DatasetOptions:
             raise DatasetError("recipe_fraction must be in [0, 1]")
         if not 0 < self.solver_residual < 1:
             raise DatasetError("solver_residual must be in (0, 1) m/s")
-        if self.objects in HELD_OUT_SETS:
+        if is_held_out(self.objects):
             raise DatasetError(
                 f"object set '{self.objects}' is held out: no dataset is made from it "
                 "(objects/heldout/README.md)"

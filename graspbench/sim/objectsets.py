@@ -95,6 +95,16 @@ def objects_root() -> Path:
     return Path(os.environ.get(OBJECTS_ENV, default))
 
 
+def is_held_out(objects: str) -> bool:
+    """Whether an object set name or folder is a held-out set (``HELD_OUT_SETS``)."""
+    if objects in HELD_OUT_SETS:
+        return True
+    folder = Path(objects)
+    return folder.is_dir() and any(
+        folder.resolve() == (objects_root() / name).resolve() for name in HELD_OUT_SETS
+    )
+
+
 def resolve_path(text: str, folder: Path) -> Path:
     """A manifest path: ``pybullet_data:...`` or relative to the manifest's folder."""
     if text.startswith(PYBULLET_DATA_PREFIX):
