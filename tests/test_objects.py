@@ -16,6 +16,7 @@ from graspbench.sim.objectsets import (
     UnknownObjectSetError,
     object_set,
     objects_root,
+    read_manifest,
 )
 from graspbench.sim.scenes import build_scene
 from graspbench.sim.world import World
@@ -271,6 +272,41 @@ def test_cli_check_prints_the_table(tmp_path, run_cli):
     header, row, summary = result.stdout.strip().splitlines()
     assert "antipodal" in header and row.startswith("block") and "yes" in row
     assert summary.startswith("1/1 objects passed")
+
+
+LARGE_SETS = ("train", "vgn-train")
+
+
+@pytest.mark.parametrize(
+    "set_name",
+    [pytest.param(s, marks=pytest.mark.slow) if s in LARGE_SETS else s for s in SHIPPED_SETS],
+)
+def test_a_shipped_set_read_from_its_measures_equals_a_read_mesh_by_mesh(set_name):
+    manifest = objects_root() / set_name / "manifest.csv"
+    assert read_manifest(manifest, measured=True) == read_manifest(manifest)
+
+
+MEASURED_HEADER = (
+    "name,visual,collision,mass_kg,extent_x_m,extent_y_m,extent_z_m,min_width_m,convex_parts\n"
+)
+
+
+def test_a_measured_read_trusts_the_numbers_but_not_missing_files(tmp_path):
+    (tmp_path / "block.obj").write_text("\x00 not a mesh " * 20)
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text(MEASURED_HEADER + "brick,block.obj,block.obj,0.1,0.04,0.03,0.02,0.03,3\n")
+    (spec,) = read_manifest(manifest, measured=True)
+    assert (spec.mass, spec.extents, spec.min_width, spec.convex_parts) == (
+        0.1,
+        (0.04, 0.03, 0.02),
+        0.03,
+        3,
+    )
+    with pytest.raises(ObjectLoadError, match="no faces|not a readable mesh"):
+        read_manifest(manifest)
+    manifest.write_text(MEASURED_HEADER + "brick,block.obj,gone.obj,0.1,0.04,0.03,0.02,0.03,3\n")
+    with pytest.raises(ObjectLoadError, match="gone.obj: file not found"):
+        read_manifest(manifest, measured=True)
 
 
 @pytest.mark.slow

@@ -15,12 +15,15 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from graspbench.sim.gripper import MAX_OPENING_M
 from graspbench.sim.objects import ObjectLoadError
+
+if TYPE_CHECKING:
+    import trimesh
 
 MESH_SUFFIXES = (".obj", ".stl")
 ANTIPODAL_FRICTION = 0.5
@@ -50,6 +53,8 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
         ObjectLoadError: For a missing, empty, unreadable or garbage file, a mesh without faces,
             or non-finite vertices.
     """
+    import trimesh  # here, not above: importing it costs a process about a second
+
     path = Path(path)
     if path.is_dir():
         raise ObjectLoadError(f"{path}: is a folder, not a mesh file")
@@ -169,6 +174,8 @@ def decompose_to(
     Raises:
         ObjectLoadError: If CoACD fails or finds no parts (named by ``source``).
     """
+    import trimesh
+
     from graspbench.assets.decompose_worker import NO_PARTS_EXIT
 
     target = Path(target)

@@ -10,6 +10,7 @@ validated before any trial runs; a file that cannot serve as an object raises on
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import math
 import os
@@ -17,12 +18,11 @@ import xml.etree.ElementTree as ElementTree
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import overload
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
 import pybullet
 import pybullet_data
-import trimesh
 from pybullet_utils.bullet_client import BulletClient
 
 from graspbench.assets import BUILT_SETS, HELD_OUT_SETS, IMPORTED_SETS
@@ -45,6 +45,9 @@ from graspbench.sim.objects import (
     ObjectSpec,
 )
 from graspbench.sim.world import WORKSPACE_SIZE_M, vector3
+
+if TYPE_CHECKING:
+    import trimesh
 
 SHIPPED_SETS = (*BUILT_SETS, *IMPORTED_SETS, *HELD_OUT_SETS)
 """Sets whose files ship under ``objects/``."""
@@ -169,10 +172,18 @@ def _rgba(row: dict, where: str) -> tuple[float, float, float, float] | None:
     return rgba
 
 
-def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
+def read_manifest(path: Path, measured: bool = False) -> tuple[ObjectSpec, ...]:
     """Object specs from a manifest CSV.
 
     Meshes without a collision file get a cached convex decomposition.
+
+    Args:
+        path: The manifest.
+        measured: Take a mesh row's extents, narrowest width and mass from the manifest
+            without loading its meshes, when the row gives them and a collision file (the
+            files must still exist). For the shipped sets, whose manifests
+            ``graspbench objects`` wrote from the meshes; every other manifest is checked
+            mesh by mesh.
 
     Raises:
         ObjectLoadError: For a malformed manifest or a bad row, naming the file and row.
@@ -221,6 +232,8 @@ def read_manifest(path: Path) -> tuple[ObjectSpec, ...]:
                 rgba=_rgba(row, where),
                 source=(row.get("source") or "").strip() or "user",
                 licence=(row.get("licence") or "").strip() or "unknown",
+                measured=measured,
+                parts=_float(row, "convex_parts", None, where, positive=True),
             )
         )
     _check_unique(specs, path)
@@ -321,14 +334,29 @@ def _mesh_spec(
     rgba=None,
     source: str = "user",
     licence: str = "unknown",
+    measured: bool = False,
+    parts: float | None = None,
 ) -> ObjectSpec:
-    """Validate a mesh object, then find or make its convex decomposition."""
+    """Validate a mesh object, then find or make its convex decomposition.
+
+    ``measured`` trusts given extents, narrowest width, mass and convex ``parts`` (see
+    read_manifest).
+    """
     if visual.suffix.lower() not in MESH_SUFFIXES:
         raise ObjectLoadError(f"{visual}: unsupported mesh type (use .obj or .stl)")
-    mesh = load_mesh(visual, scale)
-    if narrowest is None or mass is None:
-        volume, narrowest = _solid_measures(mesh, visual)
-        mass = mass_from_volume(volume) if mass is None else mass
+    given = (extents, narrowest, mass, collision)
+    measured = measured and all(value is not None for value in given)
+    if measured:
+        for file in (visual, collision):
+            if file is not None and not file.is_file():
+                raise ObjectLoadError(f"{file}: file not found")
+    else:
+        mesh = load_mesh(visual, scale)
+        extents = extents or mesh.extents
+        if narrowest is None or mass is None:
+            volume, narrowest = _solid_measures(mesh, visual)
+            mass = mass_from_volume(volume) if mass is None else mass
+    assert mass is not None and narrowest is not None
     spec = ObjectSpec(
         name=name,
         shape="mesh",
@@ -337,7 +365,7 @@ def _mesh_spec(
         path=str(visual),
         scale=scale,
         rgba=rgba or DEFAULT_MESH_RGBA,
-        extents=vector3(extents or mesh.extents),
+        extents=vector3(extents),
         min_width=narrowest,
         antipodal_fraction=antipodal,
         source=source,
@@ -346,9 +374,10 @@ def _mesh_spec(
     check_fits(spec)  # before decomposing: CoACD on a 10 m cube would take minutes for nothing
     if collision is None:
         collision = cached_decomposition(visual)
-    else:
+    elif not measured:
         load_mesh(collision, scale)
-    return replace(spec, collision_path=str(collision), convex_parts=count_obj_parts(collision))
+    counted = int(parts) if measured and parts is not None else count_obj_parts(collision)
+    return replace(spec, collision_path=str(collision), convex_parts=counted)
 
 
 def _urdf_spec(name: str, urdf: Path, scale: float, friction: float | None) -> ObjectSpec:
@@ -441,6 +470,8 @@ def urdf_collision_mesh(
     Raises:
         ObjectLoadError: If the URDF has no collision geometry or a bad mesh.
     """
+    import trimesh  # here, not above: importing it costs a process about a second
+
     root = ElementTree.parse(urdf).getroot() if root is None else root
     geometry = root.find(".//collision/geometry")
     shape = geometry[0] if geometry is not None and len(geometry) else None
@@ -526,6 +557,12 @@ def urdf_meshes_of(urdf: Path) -> set[Path]:
     return {urdf_mesh_path(urdf, m.get("filename", "")).resolve() for m in meshes}
 
 
+@functools.lru_cache(maxsize=len(SHIPPED_SETS))
+def _shipped_specs(manifest: Path, mtime_ns: int, size: int) -> tuple[ObjectSpec, ...]:
+    """A shipped set's specs, read once per process (and again if its manifest changes)."""
+    return read_manifest(manifest, measured=True)
+
+
 def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
     """The validated objects of a built-in set or a folder.
 
@@ -544,7 +581,8 @@ def object_set(name_or_folder: str | Path) -> tuple[ObjectSpec, ...]:
         manifest = objects_root() / key / MANIFEST
         if not manifest.is_file():
             raise ObjectLoadError(f"{manifest}: the shipped '{key}' set is missing")
-        specs = read_manifest(manifest)
+        stamp = manifest.stat()
+        specs = _shipped_specs(manifest, stamp.st_mtime_ns, stamp.st_size)
     elif Path(key).is_dir():
         specs = _folder_specs(Path(key))
     else:
