@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from conftest import TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
 
-from graspbench.planners import Observation, PlannerError, load_planner, planner_names
+from graspbench.planners import (
+    BUILTIN_PLANNERS,
+    Observation,
+    PlannerError,
+    load_planner,
+    planner_factory,
+    planner_names,
+)
 from graspbench.protocols.ceiling import CeilingError, measure_ceiling
 from graspbench.protocols.compare import ReportError, compare_runs, markdown_report
 from graspbench.protocols.metrics import wilson_interval
@@ -80,6 +87,25 @@ def test_planner_registry():
         load_planner("psychic")
     with pytest.raises(PlannerError, match="cannot import planner"):
         load_planner("no_such_module:Planner")
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_PLANNERS))
+def test_every_registry_name_resolves_to_its_class(name):
+    assert planner_factory(name).__name__ == BUILTIN_PLANNERS[name].rpartition(":")[2]
+
+
+def test_the_cli_and_a_random_run_start_without_scipy_or_torch():
+    # Each process and spawned worker pays for its imports; the learned planners' libraries
+    # are loaded only by the processes that run one.
+    code = (
+        "import sys; from graspbench.cli import build_parser; build_parser(); "
+        "from graspbench.planners import load_planner; load_planner('random'); "
+        "from graspbench.sim.objectsets import object_set; object_set('household'); "
+        "print(sorted(m for m in ('scipy', 'torch', 'trimesh') if m in sys.modules))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
 
 
 def test_random_planner_aims_above_the_table_within_the_opening():

@@ -115,23 +115,26 @@ def is_privileged(planner: object) -> bool:
     return getattr(planner, "privileged", False) is True
 
 
-def _builtin() -> dict[str, Callable[[], Planner]]:
-    from graspbench.planners.learned import GGCNN2Planner, LearnedPlanner, MLGSLPlanner
-    from graspbench.planners.oracle import OraclePlanner
-    from graspbench.planners.random_planner import RandomPlanner
+BUILTIN_PLANNERS = {
+    "random": "graspbench.planners.random_planner:RandomPlanner",
+    "mlgsl": "graspbench.planners.learned:MLGSLPlanner",
+    "ggcnn2": "graspbench.planners.learned:GGCNN2Planner",
+    "learned": "graspbench.planners.learned:LearnedPlanner",
+    "oracle": "graspbench.planners.oracle:OraclePlanner",
+}
+"""The registry's planners by name, as ``module:Class``, imported only when asked for."""
 
-    return {
-        "random": RandomPlanner,
-        "mlgsl": MLGSLPlanner,
-        "ggcnn2": GGCNN2Planner,
-        "learned": LearnedPlanner,
-        "oracle": OraclePlanner,
-    }
+
+def _builtin(name: str) -> Callable[[], Planner]:
+    # Imported on demand: the learned planners pull in SciPy and torch, which a process
+    # that only lists the names, or runs another planner, never needs.
+    module_name, _, class_name = BUILTIN_PLANNERS[name].partition(":")
+    return getattr(importlib.import_module(module_name), class_name)
 
 
 def planner_names() -> list[str]:
     """Every name ``load_planner`` accepts besides ``module:Class`` paths."""
-    names = set(_builtin())
+    names = set(BUILTIN_PLANNERS)
     names |= {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}
     return sorted(names)
 
@@ -145,9 +148,8 @@ def planner_factory(name: str) -> Callable[[], Planner]:
     Raises:
         PlannerError: If the name is unknown or cannot be imported.
     """
-    builtin = _builtin()
-    if name in builtin:
-        return builtin[name]
+    if name in BUILTIN_PLANNERS:
+        return _builtin(name)
     for entry in entry_points(group=ENTRY_POINT_GROUP):
         if entry.name == name:
             return _import(entry.load, name)
