@@ -134,12 +134,12 @@ def shipment(executor: Executor, objects: str, options: Mapping[str, Any] | None
         objects: Object set name or folder.
         options: Keyword options of a worker-side object (the planner), may be None.
     """
-    from graspbench.planners.learned import MODELS_ENV, models_root
-    from graspbench.sim.objectsets import OBJECTS_ENV, SHIPPED_SETS, objects_root
-
     options = dict(options or {})
     if executor.kind == "local":
         return Shipment(objects=objects, options=options, files={}, env_vars={})
+    from graspbench.planners.learned import MODELS_ENV, models_root
+    from graspbench.sim.objectsets import OBJECTS_ENV, SHIPPED_SETS, objects_root
+
     files: dict[str, Path] = {}
     env_vars = {OBJECTS_ENV: SHIPPED_OBJECTS, MODELS_ENV: SHIPPED_MODELS}
     if objects in SHIPPED_SETS:

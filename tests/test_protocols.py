@@ -94,18 +94,20 @@ def test_every_registry_name_resolves_to_its_class(name):
     assert planner_factory(name).__name__ == BUILTIN_PLANNERS[name].rpartition(":")[2]
 
 
-def test_the_cli_and_a_random_run_start_without_scipy_or_torch():
+def test_a_random_run_imports_neither_scipy_nor_torch(tmp_path):
     # Each process and spawned worker pays for its imports; the learned planners' libraries
     # are loaded only by the processes that run one.
+    (tmp_path / "tiny.toml").write_text(TINY_ISOLATED)
+    argv = ["run", "--planner", "random", "--protocol", str(tmp_path / "tiny.toml")]
+    argv += ["--trials", "1", "--objects", "household", "--out", str(tmp_path / "run")]
     code = (
-        "import sys; from graspbench.cli import build_parser; build_parser(); "
-        "from graspbench.planners import load_planner; load_planner('random'); "
-        "from graspbench.sim.objectsets import object_set; object_set('household'); "
+        "import sys; from graspbench.cli import main; "
+        f"assert main({argv!r}) == 0; "
         "print(sorted(m for m in ('scipy', 'torch', 'trimesh') if m in sys.modules))"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    assert result.stdout.strip().splitlines()[-1] == "[]"
 
 
 def test_random_planner_aims_above_the_table_within_the_opening():
