@@ -304,6 +304,9 @@ def test_a_measured_read_trusts_the_numbers_but_not_missing_files(tmp_path):
     )
     with pytest.raises(ObjectLoadError, match="no faces|not a readable mesh"):
         read_manifest(manifest)
+    manifest.write_text(MEASURED_HEADER + "brick,block.obj,block.obj,0.1,0.04,0.03,0.02,0.03,2.5\n")
+    with pytest.raises(ObjectLoadError, match="line 2: convex_parts must be a whole number"):
+        read_manifest(manifest, measured=True)
     manifest.write_text(MEASURED_HEADER + "brick,block.obj,gone.obj,0.1,0.04,0.03,0.02,0.03,3\n")
     with pytest.raises(ObjectLoadError, match="gone.obj: file not found"):
         read_manifest(manifest, measured=True)

@@ -105,7 +105,9 @@ def test_a_random_run_imports_neither_scipy_nor_torch(tmp_path):
         f"assert main({argv!r}) == 0; "
         "print(sorted(m for m in ('scipy', 'torch', 'trimesh') if m in sys.modules))"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600
+    )  # the timeout is a hang guard
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().splitlines()[-1] == "[]"
 

@@ -159,6 +159,16 @@ def _float(
     return value
 
 
+def _count(row: dict, key: str, where: str) -> int | None:
+    """A manifest cell as a whole number of at least 1, or None when empty."""
+    value = _float(row, key, None, where, positive=True)
+    if value is None:
+        return None
+    if value != int(value):
+        raise ObjectLoadError(f"{where}: {key} must be a whole number, got {row[key]!r}")
+    return int(value)
+
+
 def _rgba(row: dict, where: str) -> tuple[float, float, float, float] | None:
     text = (row.get("rgba") or "").split()
     if not text:
@@ -233,7 +243,7 @@ def read_manifest(path: Path, measured: bool = False) -> tuple[ObjectSpec, ...]:
                 source=(row.get("source") or "").strip() or "user",
                 licence=(row.get("licence") or "").strip() or "unknown",
                 measured=measured,
-                parts=_float(row, "convex_parts", None, where, positive=True),
+                parts=_count(row, "convex_parts", where),
             )
         )
     _check_unique(specs, path)
@@ -335,7 +345,7 @@ def _mesh_spec(
     source: str = "user",
     licence: str = "unknown",
     measured: bool = False,
-    parts: float | None = None,
+    parts: int | None = None,
 ) -> ObjectSpec:
     """Validate a mesh object, then find or make its convex decomposition.
 
@@ -376,7 +386,7 @@ def _mesh_spec(
         collision = cached_decomposition(visual)
     elif not measured:
         load_mesh(collision, scale)
-    counted = int(parts) if measured and parts is not None else count_obj_parts(collision)
+    counted = parts if measured and parts is not None else count_obj_parts(collision)
     return replace(spec, collision_path=str(collision), convex_parts=counted)
 
 
