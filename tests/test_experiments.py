@@ -15,6 +15,7 @@ from graspbench.experiments.grid import (
     RunSpec,
     run_folder,
     run_grid,
+    train_args,
 )
 from graspbench.experiments.paper import (
     init_grid,
@@ -335,4 +336,22 @@ def test_a_two_seed_grid_with_patience_resumes_from_its_cache_to_identical_table
     assert stamps == [
         (run_folder(SPECS[0], replace(settings, seed=s)) / "model.pt").stat().st_mtime_ns
         for s in (0, 1)
+    ]
+
+
+def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path, small_dataset):
+    from graspbench.learning.train import train
+
+    settings = _settings(small_dataset, tmp_path / "runs", epochs=2)
+    fresh = _settings(small_dataset, tmp_path / "fresh", epochs=2)
+    # What an interruption during epoch 2 leaves: the run folder with epoch 1's state.
+    train(replace(train_args(SPECS[0], settings), epochs=1), progress=False)
+    resumed = next(run_grid(SPECS[:1], settings, progress=False))
+    whole = next(run_grid(SPECS[:1], fresh, progress=False))
+    log = _read(run_folder(SPECS[0], settings) / "model.csv")
+    assert [r["epoch"] for r in log] == ["1", "2"]
+    assert _without_timing([resumed]) == _without_timing([whole])
+    assert [{k: v for k, v in r.items() if k != "seconds"} for r in log] == [
+        {k: v for k, v in r.items() if k != "seconds"}
+        for r in _read(run_folder(SPECS[0], fresh) / "model.csv")
     ]

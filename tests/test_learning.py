@@ -27,7 +27,7 @@ from graspbench.learning.models import (
     preprocess,
     table_depth,
 )
-from graspbench.learning.train import train
+from graspbench.learning.train import ResumeError, state_path, train
 from graspbench.planners import Observation, PlannerError, load_planner
 from graspbench.planners.selection import GraspMaps, peak_pixels, select_grasps
 
@@ -460,6 +460,53 @@ def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path,
     ]
     with pytest.raises(TrainingError, match="patience must be at least 1"):
         TrainArgs(data=".", out="x.pt", patience=0)
+
+
+def _log_without_seconds(path):
+    with open(path, newline="") as handle:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(handle)]
+
+
+def test_a_resumed_run_equals_one_never_interrupted(tmp_path, small_dataset, run_cli):
+    settings = dict(
+        data=small_dataset, arch="fcn", loss="mlgsl", batch_size=4, lr=3e-3,
+        val_fraction=0.25, threads=1, physical_val_images=1,
+    )  # fmt: skip
+    whole = train(TrainArgs(out=tmp_path / "whole.pt", epochs=3, **settings), progress=False)
+    # One epoch, then resumed under the cap of three: the state of an interruption after
+    # epoch 1, and a finished run continued under a higher cap.
+    out = tmp_path / "parts.pt"
+    train(TrainArgs(out=out, epochs=1, **settings), progress=False)
+    assert state_path(out).is_file()
+    (tmp_path / "parts.csv").write_text("epoch\n")  # a damaged log is rebuilt from the state
+    parts = train(TrainArgs(out=out, epochs=3, **settings), progress=False, resume=True)
+    assert parts.meta["epochs_run"] == 3 and parts.meta["resumed_after"] == [1]
+    assert _log_without_seconds(out.with_suffix(".csv")) == _log_without_seconds(
+        tmp_path / "whole.csv"
+    )
+    for got, expected in zip(
+        parts.model.state_dict().values(), whole.model.state_dict().values(), strict=True
+    ):
+        assert torch.equal(got, expected)
+    _, best = load_checkpoint(out)
+    _, best_whole = load_checkpoint(tmp_path / "whole.pt")
+    assert best["metrics"] == best_whole["metrics"]
+    # Finished under its cap: resuming trains nothing and leaves the files as they are.
+    stamp = out.stat().st_mtime_ns
+    again = train(TrainArgs(out=out, epochs=3, **settings), progress=False, resume=True)
+    assert again.meta["epochs_run"] == 3 and out.stat().st_mtime_ns == stamp
+    # Other settings are refused by name, through the command line in one line.
+    with pytest.raises(ResumeError, match=r"other settings \(lr 0.003 -> 0.001\)"):
+        train(TrainArgs(out=out, epochs=4, **{**settings, "lr": 1e-3}), resume=True)
+    result = run_cli(
+        "train", "--data", small_dataset, "--out", out, "--epochs", "4", "--seed", "1",
+        "--resume",
+    )  # fmt: skip
+    assert result.returncode == 2 and "seed 0 -> 1" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    state_path(out).write_bytes(b"not a state")
+    with pytest.raises(ResumeError, match="not a readable training state"):
+        train(TrainArgs(out=out, epochs=4, **settings), resume=True)
 
 
 def test_a_run_records_its_checkpoint_and_never_resumes_with_another(tmp_path):

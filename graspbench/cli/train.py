@@ -49,7 +49,7 @@ TRAIN_FLAGS = {
 def _train(args: argparse.Namespace) -> int:
     from graspbench.learning.train import log_path, train
 
-    result = train(from_args(TrainArgs, args, TRAIN_FIELDS))
+    result = train(from_args(TrainArgs, args, TRAIN_FIELDS), resume=args.resume)
     meta = result.meta
     metrics = meta["metrics"]
     physical = metrics["val_physical_top1"]
@@ -73,4 +73,11 @@ def register(commands) -> None:
     train = commands.add_parser("train", help="train a grasp network on a dataset")
     defaults = TrainArgs(data=Path("."), out=Path("."))
     add_fields(train, TrainArgs, TRAIN_FIELDS, TRAIN_FLAGS, defaults)
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from <out stem>.state.pt, the state saved after each epoch: an "
+        "interrupted run, or a finished one under a higher --epochs or --patience "
+        "(the other settings must be the same); without a state, train afresh",
+    )
     train.set_defaults(handler=_train)

@@ -4,7 +4,10 @@ A run is a pure function of its :class:`RunSpec` and the :class:`ExperimentSetti
 (one torch thread, seeded training, seeded physics), so a table is the same whatever the
 number of workers; only ``train_seconds`` is a timing. Each finished run leaves
 ``result.json`` in its folder; a later command with the same settings reuses it instead of
-training again, which is how an interrupted experiment resumes and how tables share runs.
+training again, which is how an interrupted experiment resumes and how tables share runs. A
+run interrupted while training continues from its last finished epoch (the training state
+that ``graspbench train`` saves beside the checkpoint), so a long grid loses at most one
+epoch per interruption.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from graspbench.learning.config import (
     LEGACY_INIT,
     LOSSES,
     SAM_PLACEMENTS,
+    TrainArgs,
 )
 from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import ordered_map
@@ -231,41 +235,44 @@ def choose_width_scale(
     return min(s for s, rate in by_scale.items() if rate == best), by_scale
 
 
+def train_args(spec: RunSpec, settings: ExperimentSettings) -> TrainArgs:
+    """The ``TrainArgs`` of a run: one thread, its folder's checkpoint, the shared budget."""
+    return TrainArgs(
+        data=run_data(spec, settings),
+        out=run_folder(spec, settings) / CHECKPOINT,
+        arch=spec.arch,
+        loss=spec.loss,
+        labels_per_image=spec.labels_per_image,
+        epochs=settings.epochs,
+        seed=settings.seed,
+        sam=spec.sam,
+        init=settings.init,
+        images=spec.images,
+        threads=1,
+        width_weight=width_weight(spec.loss),
+        patience=settings.patience,
+    )
+
+
 def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     """Train, evaluate and simulate one run; write its ``result.json``; return its row."""
     from graspbench.learning.checkpoint import load_checkpoint
-    from graspbench.learning.config import TrainArgs
     from graspbench.learning.data import GraspDataset
     from graspbench.learning.evaluate import PHYSICAL_SAMPLES, physical_scores, top_k
-    from graspbench.learning.train import train
+    from graspbench.learning.train import ResumeError, train
     from graspbench.protocols.runner import run_protocol
     from graspbench.protocols.spec import load_protocol
 
     spec, settings, data_hash = job
     folder = run_folder(spec, settings)
-    if folder.exists():  # an interrupted run: start it again from nothing
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
     checkpoint = folder / CHECKPOINT
     data = run_data(spec, settings)
-    trained = train(
-        TrainArgs(
-            data=data,
-            out=checkpoint,
-            arch=spec.arch,
-            loss=spec.loss,
-            labels_per_image=spec.labels_per_image,
-            epochs=settings.epochs,
-            seed=settings.seed,
-            sam=spec.sam,
-            init=settings.init,
-            images=spec.images,
-            threads=1,
-            width_weight=width_weight(spec.loss),
-            patience=settings.patience,
-        ),
-        progress=False,
-    )
+    args = train_args(spec, settings)
+    try:  # an interrupted run continues from its last finished epoch
+        trained = train(args, progress=False, resume=True)
+    except ResumeError:  # its state was made with other settings: start it again
+        shutil.rmtree(folder)
+        trained = train(args, progress=False)
     model, meta = load_checkpoint(checkpoint)
     q_activation = meta["q_activation"]
     val = GraspDataset(data, "val", labels_per_image=None)

@@ -5,6 +5,12 @@ shuffling and initialisation, validation Top-1/Top-5 after every epoch in ``<out
 an optional patience rule (stop after ``patience`` epochs without a better score), and the
 best checkpoint (by validation Top-1, or with ``physical_val_images`` by the share of
 validation images whose best grasp succeeds when executed) kept at ``out``.
+
+After every epoch the whole training state (weights, Adam's moments, the shuffling
+generator, the epoch log, the best score so far) is written to ``<out>.state.pt``, so that
+``resume`` continues an interrupted run where its last finished epoch left it, with the
+same weights, log and checkpoint as a run that was never interrupted, and a finished run
+can be continued under a higher epoch cap or a longer patience.
 """
 
 from __future__ import annotations
@@ -13,7 +19,9 @@ import csv
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from pickle import UnpicklingError
 from typing import Any
+from zipfile import BadZipFile
 
 import torch
 from torch import nn
@@ -31,7 +39,19 @@ from graspbench.learning.models import (
     count_parameters,
     network_input,
 )
+from graspbench.outputs import replaced_on_success
 from graspbench.provenance import package_versions
+
+STATE_FORMAT = 1
+EXTENSIBLE_SETTINGS = ("epochs", "patience", "threads", "out")
+"""Settings a resumed run may change: the epoch cap, the stopping rule, the CPU threads
+(a resumed run equals an uninterrupted one bit for bit only with the same threads) and the
+checkpoint's path. Every other setting must be the one the state was trained with."""
+
+
+class ResumeError(TrainingError):
+    """A saved training state that cannot continue this run (unreadable, other settings)."""
+
 
 LOG_COLUMNS = (
     "epoch",
@@ -51,6 +71,11 @@ def log_path(out: Path) -> Path:
     return Path(out).with_suffix(".csv")
 
 
+def state_path(out: Path) -> Path:
+    """Where the training state of checkpoint ``out`` is written (see the module doc)."""
+    return Path(out).with_suffix(".state.pt")
+
+
 @dataclass
 class TrainResult:
     """What a training run leaves besides its files.
@@ -64,11 +89,20 @@ class TrainResult:
     model: nn.Module
 
 
-def train(args: TrainArgs, progress: bool = True) -> TrainResult:
+def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> TrainResult:
     """Train and keep the best checkpoint (see :class:`TrainResult`).
+
+    Args:
+        args: The run's settings.
+        progress: Show a progress bar per epoch.
+        resume: Continue from ``state_path(args.out)`` if it exists (a run with the same
+            settings, outside ``EXTENSIBLE_SETTINGS``); without a state, start afresh.
+            A run already finished under ``args``' cap and patience trains nothing.
 
     Raises:
         TrainingError: On bad settings or a non-finite loss.
+        ResumeError: If the state to resume cannot be read or was trained with other
+            settings or data.
         DatasetError: On an unreadable dataset or empty split.
     """
     if args.threads:
@@ -94,7 +128,7 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
     shuffle = torch.Generator().manual_seed(args.seed)
     loader = DataLoader(train_set, batch_size=args.batch_size, shuffle=True, generator=shuffle)
     q_activation = Q_ACTIVATION[args.loss]
-    settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()}
+    settings = _settings(args)
     meta: dict[str, Any] = {
         "arch": args.arch,
         "sam": args.sam,
@@ -115,14 +149,34 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
         "training": settings,
         "versions": {**package_versions(), "torch": str(torch.__version__)},
     }
+    rows: list[dict[str, str]] = []
+    best, best_epoch, done, before = -1.0, 0, 0, 0.0
+    state = _read_state(args) if resume and state_path(args.out).is_file() else None
+    if state is not None:
+        if state["meta"]["dataset"]["manifest_hash"] != meta["dataset"]["manifest_hash"]:
+            raise ResumeError(
+                f"{state_path(args.out)} was trained on another version of {args.data} "
+                "(its manifest changed); train without --resume or choose another --out"
+            )
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        shuffle.set_state(state["shuffle"])
+        torch.set_rng_state(state["torch_rng"])
+        rows, best, best_epoch = state["log"], state["best"], state["best_epoch"]
+        done, before = state["epoch"], state["seconds"]
+        meta = {**state["meta"], "training": settings}
+        meta["resumed_after"] = [*meta.get("resumed_after", []), done]
     log = log_path(args.out)
     log.parent.mkdir(parents=True, exist_ok=True)
-    best, best_epoch = -1.0, 0
-    started = time.perf_counter()
+    started = time.perf_counter() - before
     with open(log, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=LOG_COLUMNS, lineterminator="\n")
         writer.writeheader()
-        for epoch in range(1, args.epochs + 1):
+        writer.writerows(rows)
+        handle.flush()
+        epoch = done
+        while not _finished(args, epoch, best_epoch):
+            epoch += 1
             train_set.set_epoch(epoch)
             model.train()
             total, batches = 0.0, 0
@@ -168,22 +222,86 @@ def train(args: TrainArgs, progress: bool = True) -> TrainResult:
                 }
                 meta["seconds"] = elapsed
                 save_checkpoint(args.out, model, meta)
-            writer.writerow(
-                {
-                    "epoch": epoch,
-                    "train_loss": f"{total / max(batches, 1):.6f}",
-                    "val_top1": f"{scores.top1:.4f}",
-                    "val_top5": f"{scores.top5:.4f}",
-                    "val_width_mae_px": f"{scores.width_mae_px:.3f}",
-                    "val_angle_mae_deg": f"{scores.angle_mae_deg:.2f}",
-                    "val_physical_top1": f"{physical:.4f}",
-                    "seconds": f"{elapsed:.1f}",
-                    "best": int(improved),
-                }
-            )
+            row = {
+                "epoch": str(epoch),
+                "train_loss": f"{total / max(batches, 1):.6f}",
+                "val_top1": f"{scores.top1:.4f}",
+                "val_top5": f"{scores.top5:.4f}",
+                "val_width_mae_px": f"{scores.width_mae_px:.3f}",
+                "val_angle_mae_deg": f"{scores.angle_mae_deg:.2f}",
+                "val_physical_top1": f"{physical:.4f}",
+                "seconds": f"{elapsed:.1f}",
+                "best": str(int(improved)),
+            }
+            rows.append(row)
+            writer.writerow(row)
             handle.flush()
             meta["epochs_run"] = epoch
-            if args.patience is not None and epoch - best_epoch >= args.patience:
-                break
+            _write_state(
+                args,
+                {
+                    "format": STATE_FORMAT,
+                    "settings": settings,
+                    "epoch": epoch,
+                    "best": best,
+                    "best_epoch": best_epoch,
+                    "seconds": elapsed,
+                    "log": rows,
+                    "meta": meta,
+                    "model": model.state_dict(),
+                    "optimiser": optimiser.state_dict(),
+                    "shuffle": shuffle.get_state(),
+                    "torch_rng": torch.get_rng_state(),
+                },
+            )
     meta["total_seconds"] = time.perf_counter() - started
     return TrainResult(meta=meta, model=model.eval())
+
+
+def _settings(args: TrainArgs) -> dict[str, Any]:
+    """The run's settings as plain values (paths as strings), as metadata records them."""
+    return {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()}
+
+
+def _finished(args: TrainArgs, epoch: int, best_epoch: int) -> bool:
+    """Whether a run at ``epoch`` (best at ``best_epoch``) has reached its cap or patience."""
+    stalled = args.patience is not None and epoch - best_epoch >= args.patience
+    return epoch >= args.epochs or stalled
+
+
+def _write_state(args: TrainArgs, state: dict[str, Any]) -> None:
+    """Save the training state atomically: an interrupted write keeps the previous one."""
+    with replaced_on_success(state_path(args.out)) as partial:
+        torch.save(state, partial)
+
+
+def _read_state(args: TrainArgs) -> dict[str, Any]:
+    """The saved state of ``args.out``'s run, checked against ``args``.
+
+    Raises:
+        ResumeError: If it cannot be read or was trained with other settings.
+    """
+    path = state_path(args.out)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError, ValueError, BadZipFile, UnpicklingError) as exc:
+        raise ResumeError(
+            f"{path}: not a readable training state ({type(exc).__name__}); delete it to "
+            "train afresh"
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise ResumeError(f"{path}: not a format-{STATE_FORMAT} training state")
+    saved, wanted = state["settings"], _settings(args)
+    changed = [
+        f"{key} {saved.get(key)!r} -> {wanted[key]!r}"
+        for key in wanted
+        if key not in EXTENSIBLE_SETTINGS and saved.get(key) != wanted[key]
+    ]
+    if changed:
+        raise ResumeError(
+            f"{path} was trained with other settings ({'; '.join(changed)}); "
+            "train without --resume or choose another --out"
+        )
+    if not Path(args.out).is_file():
+        raise ResumeError(f"{path}: its best checkpoint {args.out} is missing")
+    return state
