@@ -13,6 +13,7 @@ from graspbench.experiments.grid import (
     ExperimentError,
     ExperimentSettings,
     RunSpec,
+    compute_hours,
     run_folder,
     run_grid,
     train_args,
@@ -27,7 +28,7 @@ from graspbench.experiments.paper import (
 from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
 from graspbench.experiments.planners import planner_table
 
-TIMING = "train_seconds"
+TIMING = ("train_seconds", "run_seconds")
 CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=3, seed=4)
 """Three clutter images of 2-3 primitives, each with labels (two train, one validation)."""
 SPECS = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
@@ -74,7 +75,7 @@ def _read(path):
 
 def _without_timing(rows):
     """Rows without the timing and the run folder (which names the --runs folder)."""
-    return [{k: v for k, v in row.items() if k not in (TIMING, "folder")} for row in rows]
+    return [{k: v for k, v in row.items() if k not in (*TIMING, "folder")} for row in rows]
 
 
 def test_grids_follow_the_paper():
@@ -127,7 +128,13 @@ def test_a_table_is_the_same_with_one_or_two_workers_and_reuses_its_runs(tmp_pat
             assert 0.0 <= float(row[column]) <= 1.0
         assert float(row["sim_ci_low"]) <= float(row["sim_success_rate"])
         assert float(row["width_scale"]) in (1.0, 2.0)
+        assert float(row["run_seconds"]) > float(row["train_seconds"]) > 0.0
     assert (tmp_path / "a.command").read_text() == "x\n"
+    hours, missing = compute_hours(table)
+    assert missing == 0
+    assert hours == pytest.approx(sum(float(r["run_seconds"]) for r in table) / 3600, rel=1e-3)
+    hours, missing = compute_hours([{"train_seconds": 7200.0, "run_seconds": ""}])
+    assert (hours, missing) == (2.0, 1)  # a run cached before the record: its training only
 
     settings = _settings(small_dataset, tmp_path / "a")
     checkpoint = run_folder(SPECS[0], settings) / "model.pt"
@@ -260,6 +267,7 @@ def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     done = run_cli("experiment", "sam", *common, "--table", tmp_path / "sam.csv")
     assert done.returncode == 0, done.stderr
     assert len(_read(tmp_path / "sam.csv")) == 4
+    assert "its 4 training runs took" in done.stdout and "CPU hours" in done.stdout
     assert "experiment sam" in (tmp_path / "sam.command").read_text()
     bad = run_cli("experiment", "planners", *common, "--planners", "random,nope")
     assert bad.returncode == 2

@@ -11,7 +11,12 @@ from graspbench.cli.options import (
     names,
     positive,
 )
-from graspbench.experiments.grid import DEFAULT_INIT, ExperimentError, ExperimentSettings
+from graspbench.experiments.grid import (
+    DEFAULT_INIT,
+    ExperimentError,
+    ExperimentSettings,
+    compute_hours,
+)
 from graspbench.learning.config import INITS
 
 SETTINGS_FIELDS = (
@@ -70,6 +75,11 @@ def _experiment(args: argparse.Namespace) -> int:
     command = "graspbench " + " ".join(args.argv)
     rows, table = EXPERIMENTS[args.name](args, settings, seeds, command)
     print(f"{len(rows)} rows written to {table}")
+    trained = [row for row in rows if "train_seconds" in row]
+    if trained:
+        hours, missing = compute_hours(trained)
+        lower = f" (at least: {missing} runs predate the record of whole runs)" if missing else ""
+        print(f"its {len(trained)} training runs took {hours:.2f} CPU hours{lower}")
     return 0
 
 

@@ -2,7 +2,7 @@
 
 A run is a pure function of its :class:`RunSpec` and the :class:`ExperimentSettings`
 (one torch thread, seeded training, seeded physics), so a table is the same whatever the
-number of workers; only ``train_seconds`` is a timing. Each finished run leaves
+number of workers; only ``train_seconds`` and ``run_seconds`` are timings. Each finished run leaves
 ``result.json`` in its folder; a later command with the same settings reuses it instead of
 training again, which is how an interrupted experiment resumes and how tables share runs. A
 run interrupted while training continues from its last finished epoch (the training state
@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -77,6 +78,7 @@ ROW_COLUMNS = (
     "sim_removal_rate",
     "sim_collision_free_ratio",
     "train_seconds",
+    "run_seconds",
     "folder",
 )
 """Columns of an experiment table. Rates are fractions. ``images`` counts the training
@@ -86,7 +88,9 @@ on every validation image with all its labels; ``accuracy``/``recall``/``precisi
 ``physical_top1`` is the share of those images whose best grasp succeeded at the chosen
 ``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson
 95 % interval, removal rate (clutter-type protocols only) and share of attempts without a
-collision; ``train_seconds`` (the only timing) is the whole training; ``folder`` the run's
+collision; ``train_seconds`` is the whole training (every sitting of it) and ``run_seconds``
+the whole run (training, evaluations and the protocol; one CPU thread throughout, so a
+table's compute is the sum of its runs' ``run_seconds``), the only timings; ``folder`` the run's
 folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
 
 
@@ -273,6 +277,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     except ResumeError:  # its state was made with other settings: start it again
         shutil.rmtree(folder)
         trained = train(args, progress=False)
+    trained_at = time.perf_counter()
     model, meta = load_checkpoint(checkpoint)
     q_activation = meta["q_activation"]
     val = GraspDataset(data, "val", labels_per_image=None)
@@ -332,6 +337,8 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "sim_removal_rate": float(sim["removal_rate"]) if sim["removal_rate"] else None,
         "sim_collision_free_ratio": float(sim["collision_free_ratio"]),
         "train_seconds": trained.meta["total_seconds"],
+        # Training's earlier sittings count; the evaluations of this one follow it.
+        "run_seconds": trained.meta["total_seconds"] + time.perf_counter() - trained_at,
     }
     record = {
         "key": run_key(spec, settings, data_hash),
@@ -409,6 +416,23 @@ def _rows(specs, cached, todo, workers, progress) -> Iterator[dict]:
             bar.update(1)
         yield row
     bar.close()
+
+
+def compute_hours(rows: Iterable[dict]) -> tuple[float, int]:
+    """The CPU hours of a table's runs (their ``run_seconds``; one thread each).
+
+    Returns:
+        The hours, and how many rows lack ``run_seconds`` (runs cached before it was
+        recorded; their ``train_seconds`` is counted instead, a lower bound).
+    """
+    seconds, missing = 0.0, 0
+    for row in rows:
+        value = row.get("run_seconds")
+        if value in (None, ""):
+            missing += 1
+            value = row.get("train_seconds") or 0.0
+        seconds += float(value)
+    return seconds / 3600.0, missing
 
 
 def format_value(value) -> str:
