@@ -225,3 +225,30 @@ def test_a_data_root_without_protocols_is_one_line(tmp_path, monkeypatch, run_cl
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and "no protocols folder at" in lines[0]
     assert not (tmp_path / "r").exists()
+
+
+def test_cli_compare_pools_pairs_of_runs_into_one_test(runs, tmp_path, capsys):
+    import shutil
+
+    from graspbench.cli import main
+    from graspbench.protocols.compare import pooled_comparison
+
+    a, b = runs / "iso-random", runs / "iso-CentrePlanner"
+    # Stand-ins for a second seed's runs: other folders (here with the same units).
+    a2, b2 = tmp_path / "a2", tmp_path / "b2"
+    shutil.copytree(a, a2)
+    shutil.copytree(b, b2)
+    assert main(["compare", str(a), str(b), "--pair", str(a2), str(b2)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"pooled over 2 pairs: A = {a}, {a2}; B = {b}, {b2}"
+    pooled = pooled_comparison([(a, b), (a2, b2)])
+    single = paired_comparison(a, b)
+    assert pooled.units == 2 * single.units and pooled.b_score == 2 * single.b_score
+    assert f"B {pooled.b_score}/{pooled.total}" in out[1]
+    # The same run on one side of two pairs would count its units twice.
+    assert main(["compare", str(a), str(b), "--pair", str(a), str(b2)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"graspbench: error: {a} is run A of two pairs; pooled pairs need distinct runs"]
+    assert main(["compare", str(a), str(b), "--pair", str(a2), str(b2), "--exact"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["graspbench: error: --exact compares two runs, not pooled pairs"]

@@ -354,10 +354,12 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
     fresh = _settings(small_dataset, tmp_path / "fresh", epochs=2)
     # What an interruption during epoch 2 leaves: the run folder with epoch 1's state.
     train(replace(train_args(SPECS[0], settings), epochs=1), progress=False)
+    first_epoch = _read(run_folder(SPECS[0], settings) / "model.csv")[0]
     resumed = next(run_grid(SPECS[:1], settings, progress=False))
     whole = next(run_grid(SPECS[:1], fresh, progress=False))
     log = _read(run_folder(SPECS[0], settings) / "model.csv")
     assert [r["epoch"] for r in log] == ["1", "2"]
+    assert log[0] == first_epoch  # epoch 1 was kept, not trained again (its seconds too)
     assert _without_timing([resumed]) == _without_timing([whole])
     assert [{k: v for k, v in r.items() if k != "seconds"} for r in log] == [
         {k: v for k, v in r.items() if k != "seconds"}

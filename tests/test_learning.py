@@ -479,8 +479,17 @@ def test_a_resumed_run_equals_one_never_interrupted(tmp_path, small_dataset, run
     train(TrainArgs(out=out, epochs=1, **settings), progress=False)
     assert state_path(out).is_file()
     (tmp_path / "parts.csv").write_text("epoch\n")  # a damaged log is rebuilt from the state
+    # An interruption between an epoch's checkpoint and its state leaves the checkpoint
+    # ahead of the state: resuming puts the state's best back before going on.
+    ahead, ahead_meta = load_checkpoint(out)
+    ahead_meta["metrics"]["epoch"] = 2
+    save_checkpoint(out, ahead, ahead_meta)
+    train(TrainArgs(out=out, epochs=1, **settings), progress=False, resume=True)
+    assert load_checkpoint(out)[1]["metrics"]["epoch"] == 1
     parts = train(TrainArgs(out=out, epochs=3, **settings), progress=False, resume=True)
-    assert parts.meta["epochs_run"] == 3 and parts.meta["resumed_after"] == [1]
+    assert parts.meta["epochs_run"] == 3
+    assert [sitting["after_epoch"] for sitting in parts.meta["resumed"]] == [1]
+    assert parts.meta["resumed"][0]["versions"]["torch"] == str(torch.__version__)
     assert _log_without_seconds(out.with_suffix(".csv")) == _log_without_seconds(
         tmp_path / "whole.csv"
     )
@@ -495,6 +504,8 @@ def test_a_resumed_run_equals_one_never_interrupted(tmp_path, small_dataset, run
     stamp = out.stat().st_mtime_ns
     again = train(TrainArgs(out=out, epochs=3, **settings), progress=False, resume=True)
     assert again.meta["epochs_run"] == 3 and out.stat().st_mtime_ns == stamp
+    with pytest.raises(ResumeError, match="has trained 3 epochs, more than --epochs 2"):
+        train(TrainArgs(out=out, epochs=2, **settings), resume=True)
     # Other settings are refused by name, through the command line in one line.
     with pytest.raises(ResumeError, match=r"other settings \(lr 0.003 -> 0.001\)"):
         train(TrainArgs(out=out, epochs=4, **{**settings, "lr": 1e-3}), resume=True)

@@ -7,7 +7,8 @@ number of workers; only ``train_seconds`` and ``run_seconds`` are timings. Each 
 training again, which is how an interrupted experiment resumes and how tables share runs. A
 run interrupted while training continues from its last finished epoch (the training state
 that ``graspbench train`` saves beside the checkpoint), so a long grid loses at most one
-epoch per interruption.
+epoch of training per interruption, and the evaluation of the run it interrupted, which
+is done again.
 """
 
 from __future__ import annotations
@@ -148,7 +149,9 @@ class ExperimentSettings:
             to choose the run's width scale (the shipped planners' rule).
         protocol: Protocol of the simulated evaluation (name or TOML path).
         objects: Object set of that protocol (None: the protocol's own).
-        overwrite: Retrain runs whose folder holds a run with other settings.
+        overwrite: Rerun runs whose folder holds a run with other settings; the
+            training is reused where only the evaluation differs (its saved state
+            matches) and starts afresh otherwise.
         widths: Width scales tried when choosing a run's scale.
         init: Weight initialisation of every run (one of ``INITS``); a run folder's name
             says it when it is not PyTorch's default.
@@ -272,6 +275,8 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     checkpoint = folder / CHECKPOINT
     data = run_data(spec, settings)
     args = train_args(spec, settings)
+    # A result left by an earlier version of this run must not outlive a rerun that fails.
+    (folder / RESULT).unlink(missing_ok=True)
     try:  # an interrupted run continues from its last finished epoch
         trained = train(args, progress=False, resume=True)
     except ResumeError:  # its state was made with other settings: start it again

@@ -48,9 +48,14 @@ def manifest_hash(manifest: dict) -> str:
 
 def save_checkpoint(path: Path, model: nn.Module, meta: dict) -> None:
     """Write a checkpoint atomically (a partial file never replaces a good one)."""
+    save_weights(path, model.state_dict(), meta)
+
+
+def save_weights(path: Path, weights: dict[str, torch.Tensor], meta: dict) -> None:
+    """Write a checkpoint of a network's ``state_dict`` atomically (see ``save_checkpoint``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    state = {k: v.detach().cpu().clone() for k, v in weights.items()}
     with replaced_on_success(path) as partial:
         torch.save({"format": CHECKPOINT_FORMAT, "state_dict": state, "meta": meta}, partial)
 

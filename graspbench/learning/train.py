@@ -29,7 +29,12 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from graspbench.dataset.storage import load_dataset
-from graspbench.learning.checkpoint import LAYOUT_KEY, manifest_hash, save_checkpoint
+from graspbench.learning.checkpoint import (
+    LAYOUT_KEY,
+    manifest_hash,
+    save_checkpoint,
+    save_weights,
+)
 from graspbench.learning.config import TrainArgs, TrainingError
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
@@ -44,9 +49,10 @@ from graspbench.provenance import package_versions
 
 STATE_FORMAT = 1
 EXTENSIBLE_SETTINGS = ("epochs", "patience", "threads", "out")
-"""Settings a resumed run may change: the epoch cap, the stopping rule, the CPU threads
-(a resumed run equals an uninterrupted one bit for bit only with the same threads) and the
-checkpoint's path. Every other setting must be the one the state was trained with."""
+"""Settings a resumed run may change: the epoch cap (not below the epochs trained), the
+stopping rule, the CPU threads (a resumed run equals an uninterrupted one bit for bit only
+with the same threads) and the checkpoint's path. Every other setting must be the one the
+state was trained with."""
 
 
 class ResumeError(TrainingError):
@@ -151,21 +157,39 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
     }
     rows: list[dict[str, str]] = []
     best, best_epoch, done, before = -1.0, 0, 0, 0.0
+    best_weights: dict[str, torch.Tensor] = {}
+    best_meta: dict[str, Any] = {}
     state = _read_state(args) if resume and state_path(args.out).is_file() else None
-    if state is not None:
+    if state is None:
+        # A fresh run must not leave an older run's state beside its own checkpoint.
+        state_path(args.out).unlink(missing_ok=True)
+    else:
         if state["meta"]["dataset"]["manifest_hash"] != meta["dataset"]["manifest_hash"]:
             raise ResumeError(
                 f"{state_path(args.out)} was trained on another version of {args.data} "
                 "(its manifest changed); train without --resume or choose another --out"
             )
-        model.load_state_dict(state["model"])
-        optimiser.load_state_dict(state["optimiser"])
-        shuffle.set_state(state["shuffle"])
-        torch.set_rng_state(state["torch_rng"])
+        try:
+            model.load_state_dict(state["model"])
+            optimiser.load_state_dict(state["optimiser"])
+            shuffle.set_state(state["shuffle"])
+            torch.set_rng_state(state["torch_rng"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise ResumeError(
+                f"{state_path(args.out)}: its weights or optimiser do not fit this run "
+                f"({type(exc).__name__}); delete it to train afresh"
+            ) from None
         rows, best, best_epoch = state["log"], state["best"], state["best_epoch"]
         done, before = state["epoch"], state["seconds"]
+        best_weights, best_meta = state.get("best_model", {}), state.get("best_meta", {})
+        _restore_best(args, best_epoch, best_weights, best_meta)
         meta = {**state["meta"], "training": settings}
-        meta["resumed_after"] = [*meta.get("resumed_after", []), done]
+        # "versions" stays the first sitting's; each resumed sitting records its own.
+        sitting = {
+            "after_epoch": done,
+            "versions": {**package_versions(), "torch": str(torch.__version__)},
+        }
+        meta["resumed"] = [*meta.get("resumed", []), sitting]
     log = log_path(args.out)
     log.parent.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter() - before
@@ -221,6 +245,8 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
                     "selected_by": "val_physical_top1" if args.physical_val_images else "val_top1",
                 }
                 meta["seconds"] = elapsed
+                best_weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                best_meta = dict(meta)
                 save_checkpoint(args.out, model, meta)
             row = {
                 "epoch": str(epoch),
@@ -248,6 +274,8 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
                     "seconds": elapsed,
                     "log": rows,
                     "meta": meta,
+                    "best_model": best_weights,
+                    "best_meta": best_meta,
                     "model": model.state_dict(),
                     "optimiser": optimiser.state_dict(),
                     "shuffle": shuffle.get_state(),
@@ -302,6 +330,39 @@ def _read_state(args: TrainArgs) -> dict[str, Any]:
             f"{path} was trained with other settings ({'; '.join(changed)}); "
             "train without --resume or choose another --out"
         )
-    if not Path(args.out).is_file():
-        raise ResumeError(f"{path}: its best checkpoint {args.out} is missing")
+    if args.epochs < state["epoch"]:
+        raise ResumeError(
+            f"{path} has trained {state['epoch']} epochs, more than --epochs {args.epochs}"
+        )
     return state
+
+
+def _restore_best(
+    args: TrainArgs, best_epoch: int, weights: dict[str, torch.Tensor], meta: dict[str, Any]
+) -> None:
+    """Make ``args.out`` hold the state's best epoch again.
+
+    An interruption between an epoch's checkpoint and its state leaves the checkpoint one
+    epoch ahead of the state; the state's copy of the best weights puts it back.
+
+    Raises:
+        ResumeError: If the checkpoint is not the state's best and the state holds no copy.
+    """
+    if _checkpoint_epoch(args.out) == best_epoch:
+        return
+    if not weights:
+        raise ResumeError(
+            f"{state_path(args.out)}: the checkpoint {args.out} is not its best epoch "
+            f"{best_epoch}, and the state holds no copy of it; delete it to train afresh"
+        )
+    save_weights(args.out, weights, meta)
+
+
+def _checkpoint_epoch(path: Path) -> int | None:
+    """The epoch a checkpoint was kept at (None: missing or unreadable)."""
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        return int(blob["meta"]["metrics"]["epoch"])
+    except (OSError, RuntimeError, EOFError, ValueError, KeyError, TypeError, BadZipFile,
+            UnpicklingError):  # fmt: skip
+        return None

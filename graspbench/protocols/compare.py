@@ -18,6 +18,7 @@ import itertools
 import json
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -269,24 +270,35 @@ def pooled_comparison(pairs: list[tuple[Path, Path]]) -> PairedComparison:
     pairs' units are pooled into one test, so several seeds decide one comparison.
 
     Raises:
-        ReportError: As :func:`paired_comparison`, for any pair, or pairs of both kinds.
+        ReportError: As :func:`paired_comparison`, for any pair; for pairs of both kinds;
+            or for a run that appears in two pairs on the same side, whose units would
+            count twice (pooled units must be independent).
     """
     if not pairs:
         raise ReportError("no pair of runs to compare")
+    for side, runs in (("A", [a for a, _ in pairs]), ("B", [b for _, b in pairs])):
+        seen = Counter(Path(run).resolve() for run in runs)
+        repeated = next((run for run in runs if seen[Path(run).resolve()] > 1), None)
+        if repeated is not None:
+            raise ReportError(
+                f"{repeated} is run {side} of two pairs; pooled pairs need distinct runs"
+            )
     scores_a: list[int] = []
     scores_b: list[int] = []
     placed = 0
     kinds = set()
-    physics = ""
+    differences: list[str] = []
     for a, b in pairs:
         common, units_a, units_b, clutter, physics = _paired_units(a, b)
+        if physics and physics not in differences:
+            differences.append(physics)
         kinds.add(clutter)
         scores_a += [_score(units_a[i]) for i in common]
         scores_b += [_score(units_b[i]) for i in common]
         placed += sum(int(units_a[i][0]["scene_objects"]) for i in common)
     if len(kinds) > 1:
         raise ReportError("cannot pool isolated and clutter-type runs")
-    return _compared(scores_a, scores_b, kinds.pop(), placed, physics)
+    return _compared(scores_a, scores_b, kinds.pop(), placed, "; ".join(differences))
 
 
 def _compared(
@@ -451,18 +463,39 @@ def first_difference(baseline: Path, new: Path) -> int | None:
     return next((i for i, (a, b) in enumerate(pairs, start=2) if a != b), None)
 
 
-def compare_runs(baseline: Path, new: Path, exact: bool = False) -> tuple[bool, list[str]]:
+def compare_runs(
+    baseline: Path,
+    new: Path,
+    exact: bool = False,
+    pairs: Sequence[tuple[Path, Path]] = (),
+) -> tuple[bool, list[str]]:
     """Whether ``new`` regressed against ``baseline``, with the lines that say why.
 
     The rule: the paired comparison (see :func:`paired_comparison`) finds ``baseline``
-    significantly better at 5 %. With ``exact``, any difference in ``trials.csv`` outside
-    its timing columns is a regression too, if both runs come from the same platform
+    significantly better at 5 %. With ``pairs`` (more runs of A and B, e.g. other training
+    seeds, each pair on one protocol and seed), every pair's units are pooled into that one
+    test (:func:`pooled_comparison`). With ``exact``, any difference in ``trials.csv``
+    outside its timing columns is a regression too, if both runs come from the same platform
     (identical fingerprints in ``config.json``); between platforms a difference is reported
     and the paired test alone decides, since some numerics may not be pinned there.
 
     Raises:
-        ReportError: If a folder holds no run, or the runs cannot be paired.
+        ReportError: If a folder holds no run, the runs cannot be paired, or ``exact`` is
+            asked of pooled pairs.
     """
+    if pairs:
+        if exact:
+            raise ReportError("--exact compares two runs, not pooled pairs")
+        everything = [(Path(baseline), Path(new)), *((Path(a), Path(b)) for a, b in pairs)]
+        pooled = pooled_comparison(everything)
+        regressed = pooled.verdict == "A"
+        lines = [
+            f"pooled over {len(everything)} pairs: A = {', '.join(str(a) for a, _ in everything)}; "
+            f"B = {', '.join(str(b) for _, b in everything)}",
+            *pooled.describe("A", "B"),
+        ]
+        lines[-1] += " -> REGRESSION" if regressed else " -> ok"
+        return regressed, lines
     comparison = paired_comparison(baseline, new)
     regressed = comparison.verdict == "A"
     lines = comparison.describe(str(baseline), str(new))
