@@ -483,22 +483,19 @@ def compare_runs(
         ReportError: If a folder holds no run, the runs cannot be paired, or ``exact`` is
             asked of pooled pairs.
     """
+    if pairs and exact:
+        raise ReportError("--exact compares two runs, not pooled pairs")
+    everything = [(Path(baseline), Path(new)), *((Path(a), Path(b)) for a, b in pairs)]
+    comparison = pooled_comparison(everything)
+    regressed = comparison.verdict == "A"
     if pairs:
-        if exact:
-            raise ReportError("--exact compares two runs, not pooled pairs")
-        everything = [(Path(baseline), Path(new)), *((Path(a), Path(b)) for a, b in pairs)]
-        pooled = pooled_comparison(everything)
-        regressed = pooled.verdict == "A"
         lines = [
             f"pooled over {len(everything)} pairs: A = {', '.join(str(a) for a, _ in everything)}; "
             f"B = {', '.join(str(b) for _, b in everything)}",
-            *pooled.describe("A", "B"),
+            *comparison.describe("A", "B"),
         ]
-        lines[-1] += " -> REGRESSION" if regressed else " -> ok"
-        return regressed, lines
-    comparison = paired_comparison(baseline, new)
-    regressed = comparison.verdict == "A"
-    lines = comparison.describe(str(baseline), str(new))
+    else:
+        lines = comparison.describe(str(baseline), str(new))
     lines[-1] += " -> REGRESSION" if regressed else " -> ok"
     if exact:
         mismatch = first_difference(baseline, new)
