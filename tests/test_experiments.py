@@ -44,6 +44,7 @@ def _settings(data, runs, **changes):
         protocol="ci",
         objects="primitives",
         widths=(1.0, 2.0),
+        patience=None,
     )
     return ExperimentSettings(**{**options, **changes})
 
@@ -65,6 +66,10 @@ def _tiny_options(data, tmp_path, protocol):
         protocol,
         "--sim-objects",
         "primitives",
+        "--patience",
+        "0",
+        "--seeds",
+        "0",
     ]
 
 
@@ -365,3 +370,24 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
         {k: v for k, v in r.items() if k != "seconds"}
         for r in _read(run_folder(SPECS[0], fresh) / "model.csv")
     ]
+
+
+def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_rule_off(
+    tmp_path, small_dataset, run_cli
+):
+    from graspbench.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["experiment", "labels", "--data", str(small_dataset)])
+    assert (args.epochs, args.patience, args.seeds, args.init) == (50, 10, "0,1,2", "kaiming")
+    settings = ExperimentSettings(data=small_dataset)
+    assert "-e50p10-s0-" in run_folder(SPECS[0], settings).name
+    off = parser.parse_args(["experiment", "labels", "--patience", "0", "--epochs", "3"])
+    assert off.patience is None
+    old_budget = ExperimentSettings(data=small_dataset, epochs=3, patience=off.patience)
+    assert run_folder(SPECS[0], old_budget).name.endswith("-e3-s0-isolated-paper")
+    runs = tmp_path / "runs"
+    bad = run_cli("experiment", "sam", "--data", small_dataset, "--patience", "-1", "--runs", runs)
+    assert bad.returncode == 2 and "--patience" in bad.stderr
+    assert len(bad.stderr.splitlines()) == 1
+    assert not runs.exists()

@@ -8,11 +8,13 @@ from pathlib import Path
 from graspbench.cli.fields import Flag, add_fields, from_args
 from graspbench.cli.options import (
     add_workers,
+    epochs_or_off,
     names,
     positive,
 )
 from graspbench.experiments.grid import (
     DEFAULT_INIT,
+    DEFAULT_SEEDS,
     ExperimentError,
     ExperimentSettings,
     compute_hours,
@@ -32,6 +34,13 @@ SETTINGS_FIELDS = (
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
 SETTINGS_FLAGS = {
     "physical_images": Flag(minimum=0),
+    "patience": Flag(
+        type=epochs_or_off,
+        metavar="EPOCHS",
+        help="stop each run once this many epochs in a row brought no better validation "
+        "Top-1, --epochs being the cap; 0 turns the rule off (every run trains --epochs, the "
+        "budget of the tables made before the rule); a run folder's name says it when set",
+    ),
     "init": Flag(
         choices=INITS,
         help="labels, sam, clutter and the trained rows of planners: weight "
@@ -191,7 +200,7 @@ def register(commands) -> None:
     )
     experiment.add_argument(
         "--seeds",
-        default=str(defaults.seed),
+        default=",".join(str(seed) for seed in DEFAULT_SEEDS),
         help="comma-separated seeds; labels, sam and clutter repeat every run with each "
         "(rows per seed), planners trains with the first (default: %(default)s)",
     )

@@ -164,6 +164,12 @@ def positive(minimum: int):
     return parse
 
 
+def epochs_or_off(text: str) -> int | None:
+    """An argument type: a whole number of epochs, or 0 for none (a rule turned off)."""
+    value = positive(0)(text)
+    return value or None
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line and exit status 2."""
 

@@ -45,6 +45,13 @@ SIM_FOLDER = "sim"
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`)."""
+DEFAULT_EPOCHS = 50
+"""Epoch cap of every run: the paper's 50."""
+DEFAULT_PATIENCE = 10
+"""Epochs without a better validation Top-1 after which a run stops (as the recipe of the
+candidate checkpoints, ``models/candidates/``)."""
+DEFAULT_SEEDS = (0, 1, 2)
+"""Training seeds of every row of an experiment table."""
 MLGSL_WIDTH_WEIGHT = 100.0
 """Width-term weight of the ``mlgsl`` loss, as for the shipped ``mlgsl.pt`` (its model card
 says why: the NLL term dwarfs a width MSE in units of 150 px). The MSE losses keep 1."""
@@ -140,7 +147,8 @@ class ExperimentSettings:
     Attributes:
         data: Dataset folder (training and validation images).
         runs: Folder of the cached training runs, shared by the experiment tables.
-        epochs: Training epochs of every run (the paper: 50; sized here for a 2-core CPU).
+        epochs: Epoch cap of every run (the paper's 50); with ``patience`` a run usually
+            stops before it.
         seed: Seeds every run's training, label choice and physical draws.
         workers: Runs trained at the same time, one process and one torch thread each.
         physical_images: Validation images with 100 executed uniform grasps each, for
@@ -156,14 +164,14 @@ class ExperimentSettings:
         init: Weight initialisation of every run (one of ``INITS``); a run folder's name
             says it when it is not PyTorch's default.
         patience: Stop a run once this many epochs in a row brought no better validation
-            score, ``epochs`` being the cap (None: every run trains ``epochs``); a run
-            folder's name says it when set.
+            Top-1, ``epochs`` being the cap (None: every run trains ``epochs``, the budget of
+            the tables made before the rule); a run folder's name says it when set.
     """
 
     data: Path
     runs: Path = Path("results/runs")
-    epochs: int = 3
-    seed: int = 0
+    epochs: int = DEFAULT_EPOCHS
+    seed: int = DEFAULT_SEEDS[0]
     workers: int = 1
     physical_images: int = 50
     scale_images: int = 100
@@ -172,7 +180,7 @@ class ExperimentSettings:
     overwrite: bool = False
     widths: tuple[float, ...] = WIDTH_SCALES
     init: str = DEFAULT_INIT
-    patience: int | None = None
+    patience: int | None = DEFAULT_PATIENCE
 
     def __post_init__(self) -> None:
         if self.patience is not None and self.patience < 1:
