@@ -237,6 +237,9 @@ def test_failure_causes_find_a_grasp_that_was_only_too_narrow_and_resume(tiny):
     assert (narrow / CAUSES_FILE).read_text() == text
     table = cause_table(narrow, causes, tiny / "oracle")
     assert f"| all | {len(rows)} | 0 | {len(won)} | {len(rows) - len(won)} |" in table
+    # Causes belong to the trials they were found in: replacing the run deletes them.
+    run_protocol(protocol, "random", narrow, overwrite=True, progress=False)
+    assert not (narrow / CAUSES_FILE).exists()
     clutter = load_protocol(str(tiny / "tiny_clutter.toml"))
     run_protocol(clutter, "random", tiny / "clutter", progress=False)
     with pytest.raises(FailureAnalysisError, match="isolated runs only"):

@@ -32,13 +32,12 @@ from graspbench.grasp import Grasp, wrap_angle
 from graspbench.parallel import Executor, Worker, map_shipped
 from graspbench.protocols.runner import protocol_env
 from graspbench.protocols.spec import Protocol
-from graspbench.protocols.tables import CONFIG, read_trials
+from graspbench.protocols.tables import CAUSES_FILE, CONFIG, read_trials
 
 CAUSES = ("no_depth", "collided", "too_narrow", "misrotated", "misplaced")
 """Causes of a lost trial, in the order they are tested."""
 ROTATIONS = 12
 """Angles tried at a lost grasp's centre (15 degree steps), the planner's own first."""
-CAUSES_FILE = "causes.csv"
 CAUSE_COLUMNS = ("trial", "seed", "object", "cause")
 
 

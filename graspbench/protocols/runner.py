@@ -37,7 +37,14 @@ from graspbench.planners import (
 from graspbench.planners.check import check_planner, synthetic_observation
 from graspbench.protocols.progress import Progress
 from graspbench.protocols.spec import Protocol
-from graspbench.protocols.tables import CONFIG, PER_OBJECT, SUMMARY, TRIALS, write_tables
+from graspbench.protocols.tables import (
+    CAUSES_FILE,
+    CONFIG,
+    PER_OBJECT,
+    SUMMARY,
+    TRIALS,
+    write_tables,
+)
 from graspbench.provenance import package_versions
 from graspbench.sim.objectsets import object_set, object_set_digest
 
@@ -334,7 +341,7 @@ def prepare_output(
     resuming = prepare_folder(
         out,
         marker=TRIALS,
-        owned=(TRIALS, SUMMARY, PER_OBJECT, CONFIG),
+        owned=(TRIALS, SUMMARY, PER_OBJECT, CONFIG, CAUSES_FILE),
         what="run's tables",
         resume=resume,
         overwrite=overwrite,

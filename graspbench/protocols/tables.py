@@ -15,6 +15,9 @@ TRIALS = "trials.csv"
 CONFIG = "config.json"
 SUMMARY = "summary.csv"
 PER_OBJECT = "per_object.csv"
+CAUSES_FILE = "causes.csv"
+"""Why each lost trial was lost (``report --causes``): derived from the run's trials, so
+replacing the run deletes it."""
 SUMMARY_COLUMNS = (
     "protocol",
     "objects",
