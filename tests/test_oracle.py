@@ -201,12 +201,8 @@ def test_report_shows_each_planners_share_of_the_oracle_on_the_same_units(tiny):
 
 
 def test_failure_causes_find_a_grasp_that_was_only_too_narrow_and_resume(tiny):
-    from graspbench.protocols.failures import (
-        CAUSES_FILE,
-        FailureAnalysisError,
-        analyse_failures,
-        cause_table,
-    )
+    from graspbench.protocols.failures import FailureAnalysisError, analyse_failures, cause_table
+    from graspbench.protocols.tables import CAUSES_FILE
 
     protocol = load_protocol(str(tiny / "tiny_isolated.toml")).with_overrides(trials_per_object=2)
     run_protocol(protocol, "oracle", tiny / "oracle", progress=False)

@@ -51,7 +51,8 @@ DEFAULT_PATIENCE = 10
 """Epochs without a better validation Top-1 after which a run stops (as the recipe of the
 candidate checkpoints, ``models/candidates/``)."""
 DEFAULT_SEEDS = (0, 1, 2)
-"""Training seeds of every row of an experiment table."""
+"""Training seeds of every row of ``graspbench experiment``'s tables (a library call of
+``run_table`` without ``seeds`` runs the settings' one seed)."""
 MLGSL_WIDTH_WEIGHT = 100.0
 """Width-term weight of the ``mlgsl`` loss, as for the shipped ``mlgsl.pt`` (its model card
 says why: the NLL term dwarfs a width MSE in units of 150 px). The MSE losses keep 1."""

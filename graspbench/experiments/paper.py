@@ -227,7 +227,8 @@ def plot_labels(rows: Sequence[dict], out: Path) -> Path:
         axis.grid(alpha=0.3)
     handles, labels = offline.get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
-    epochs = rows[0]["epochs"]
+    ran = sorted({int(r["epochs"]) for r in rows})
+    epochs = str(ran[0]) if len(ran) == 1 else f"{ran[0]}-{ran[-1]}"
     figure.suptitle(f"Data efficiency: the paper's FCN, {epochs} epochs per run")
     out = Path(out)
     figure.savefig(out, dpi=120)

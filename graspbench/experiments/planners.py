@@ -150,9 +150,11 @@ def _entry_rows(entry, protocols, settings, folder, trained, progress) -> Iterat
     options: dict = {}
     model = "shipped" if entry.labels_per_image else ""
     width_scale = getattr(planner_factory(entry.planner), "default_width_scale", None)
+    epochs = entry.epochs
     if entry.run is not None:
         checkpoint = run_folder(entry.run, settings) / CHECKPOINT
         width_scale = float(trained[entry.run.name]["width_scale"])
+        epochs = int(trained[entry.run.name]["epochs"])  # as run: patience may stop it early
         options = {"model": str(checkpoint), "width_scale": width_scale}
         model = str(checkpoint)
     for protocol in protocols:
@@ -175,6 +177,6 @@ def _entry_rows(entry, protocols, settings, folder, trained, progress) -> Iterat
             "model": model,
             "loss": entry.loss,
             "labels_per_image": format_value(entry.labels_per_image),
-            "epochs": format_value(entry.epochs),
+            "epochs": format_value(epochs),
             "width_scale": format_value(width_scale),
         }
