@@ -68,8 +68,8 @@ class PlannerEntry:
 
 SHIPPED = {
     "random": PlannerEntry("random", "random"),
-    "ggcnn2": PlannerEntry("ggcnn2", "ggcnn2", loss="imgmse", labels_per_image=16, epochs=8),
-    "mlgsl": PlannerEntry("mlgsl", "mlgsl", loss="mlgsl", labels_per_image=2, epochs=20),
+    "ggcnn2": PlannerEntry("ggcnn2", "ggcnn2", loss="imgmse", labels_per_image=16, epochs=44),
+    "mlgsl": PlannerEntry("mlgsl", "mlgsl", loss="mlgsl", labels_per_image=2, epochs=50),
     "oracle": PlannerEntry("oracle", "oracle"),
 }
 """The registry's planners with their shipped checkpoints (epochs: see the model cards); the

@@ -171,7 +171,7 @@ class MLGSLPlanner(LearnedPlanner):
     name = "mlgsl"
     architecture = "fcn"
     default_checkpoint = DEFAULT_CHECKPOINTS["mlgsl"]
-    default_width_scale = 1.15
+    default_width_scale = 1.3
     """Chosen on the validation images (see the model card): the smallest scale whose
     physical Top-1 equals the best of 1, 1.15, 1.3, 1.5 and 2."""
     default_footprint_filter = True
