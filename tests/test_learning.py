@@ -410,8 +410,10 @@ def test_channels_last_plans_the_reference_grasps(name):
     """The fast layout picks the same pixels, with angle and width equal to float rounding."""
     from graspbench.envs.planar_grasp import PlanarGraspEnv
 
-    shipped = load_planner(name)
-    assert input_memory_format(shipped.model) == torch.contiguous_format  # predates the key
+    # The shipped checkpoints were trained channels-last, so they run that way by default.
+    assert input_memory_format(load_planner(name).model) == torch.channels_last
+    shipped = load_planner(name, {"channels_last": False})
+    assert input_memory_format(shipped.model) == torch.contiguous_format
     fast = load_planner(name, {"channels_last": True})
     assert input_memory_format(fast.model) == torch.channels_last
     env = PlanarGraspEnv(objects="household", noise=True)
