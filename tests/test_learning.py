@@ -454,6 +454,8 @@ def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path,
     )
     assert expected < settings["epochs"]  # the case stops early (its score peaks at epoch 1)
     assert stopped.meta["epochs_run"] == expected
+    _, saved = load_checkpoint(tmp_path / "stopped.pt")  # the best epoch's: it had seen that many
+    assert saved["epochs_run"] == saved["metrics"]["epoch"]
     with open(tmp_path / "stopped.csv", newline="") as handle:
         kept = list(csv.DictReader(handle))
     drop = ("seconds",)

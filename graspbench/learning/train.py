@@ -231,6 +231,8 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
             score = physical if args.physical_val_images else scores.top1
             improved = score > best
             elapsed = time.perf_counter() - started
+            # Before the save: a checkpoint written now says how many epochs it had seen.
+            meta["epochs_run"] = epoch
             if improved:
                 best, best_epoch = score, epoch
                 meta["metrics"] = {
@@ -262,7 +264,6 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
             rows.append(row)
             writer.writerow(row)
             handle.flush()
-            meta["epochs_run"] = epoch
             _write_state(
                 args,
                 {
