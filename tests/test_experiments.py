@@ -19,14 +19,19 @@ from graspbench.experiments.grid import (
     train_args,
 )
 from graspbench.experiments.paper import (
+    grid_status,
     init_grid,
     labels_grid,
     plot_labels,
     run_table,
     sam_grid,
+    select_runs,
+    status_markdown,
 )
 from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
 from graspbench.experiments.planners import planner_table
+from graspbench.protocols.runner import units_of
+from graspbench.protocols.spec import load_protocol
 
 TIMING = ("train_seconds", "run_seconds")
 CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=3, seed=4)
@@ -384,10 +389,70 @@ def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_ru
     assert "-e50p10-s0-" in run_folder(SPECS[0], settings).name
     off = parser.parse_args(["experiment", "labels", "--patience", "0", "--epochs", "3"])
     assert off.patience is None
-    old_budget = ExperimentSettings(data=small_dataset, epochs=3, patience=off.patience)
+    old_budget = ExperimentSettings(
+        data=small_dataset, epochs=3, patience=off.patience, protocol="isolated-paper"
+    )
     assert run_folder(SPECS[0], old_budget).name.endswith("-e3-s0-isolated-paper")
+    # Each run is evaluated on a powered protocol unless told otherwise.
+    assert settings.protocol == "isolated" and len(units_of(load_protocol("isolated"))) == 540
+    assert load_protocol("clutter").rounds == 100
     runs = tmp_path / "runs"
     bad = run_cli("experiment", "sam", "--data", small_dataset, "--patience", "-1", "--runs", runs)
     assert bad.returncode == 2 and "--patience" in bad.stderr
     assert len(bad.stderr.splitlines()) == 1
     assert not runs.exists()
+
+
+def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
+    tmp_path, small_dataset, run_cli
+):
+    settings = _settings(small_dataset, tmp_path / "runs", epochs=2)
+    assert select_runs(SPECS, []) == SPECS
+    assert select_runs(SPECS, [SPECS[1].name]) == SPECS[1:]
+    with pytest.raises(ExperimentError, match="no run named nope"):
+        select_runs(SPECS, ["nope"])
+    run_table(SPECS[:1], settings, tmp_path / "one.csv", "x", progress=False, seeds=[0, 1])
+    # Seed 1 as an interruption after its training leaves it: no result.json, the epoch log.
+    (run_folder(SPECS[0], replace(settings, seed=1)) / RESULT).unlink()
+    statuses = grid_status(SPECS, settings, seeds=[0, 1])
+    assert [(s.run, s.seed, s.state) for s in statuses] == [
+        (SPECS[0].name, 0, "done"),
+        (SPECS[1].name, 0, "not started"),
+        (SPECS[0].name, 1, "training"),
+        (SPECS[1].name, 1, "not started"),
+    ]
+    done, training = statuses[0], statuses[2]
+    row = _read(tmp_path / "one.csv")[0]
+    assert done.epochs == int(row["epochs"]) and done.val_top1 == pytest.approx(float(row["top1"]))
+    log = _read(run_folder(SPECS[0], replace(settings, seed=1)) / "model.csv")
+    assert training.epochs == len(log) and training.seconds == float(log[-1]["seconds"])
+    assert training.best_epoch == max(int(r["epoch"]) for r in log if r["best"] == "1")
+    assert (
+        status_markdown(statuses)
+        .splitlines()[-1]
+        .startswith("4 runs: 1 done, 1 training, 2 not started; ")
+    )
+
+    options = _tiny_options(small_dataset, tmp_path, "ci")
+    status = run_cli("experiment", "sam", *options, "--status")
+    assert status.returncode == 0, status.stderr
+    assert status.stdout.count("| not started |") == 4 and not (tmp_path / "results").exists()
+    no_table = run_cli("experiment", "sam", *options, "--only", "fcn-mlgsl-k2-all-sam_up")
+    assert no_table.returncode == 2 and "its own --table" in no_table.stderr, no_table.stderr
+    unknown = run_cli(
+        "experiment", "sam", *options, "--only", "nope", "--table", tmp_path / "u.csv"
+    )
+    assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
+    claims = run_cli("experiment", "claims", "--status")
+    assert claims.returncode == 2 and "--status and --only" in claims.stderr
+    only = run_cli(
+        "experiment",
+        "sam",
+        *options,
+        "--only",
+        "fcn-mlgsl-k2-all-sam_up",
+        "--table",
+        tmp_path / "o.csv",
+    )
+    assert only.returncode == 0, only.stderr
+    assert [r["sam"] for r in _read(tmp_path / "o.csv")] == ["up"]

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from graspbench.learning.checkpoint import forward_maps, load_checkpoint, save_checkpoint
-from graspbench.learning.config import CheckpointError, TrainArgs, TrainingError
+from graspbench.learning.config import CheckpointError, TrainArgs, TrainingError, state_path
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import (
@@ -27,7 +27,7 @@ from graspbench.learning.models import (
     preprocess,
     table_depth,
 )
-from graspbench.learning.train import ResumeError, state_path, train
+from graspbench.learning.train import ResumeError, train
 from graspbench.planners import Observation, PlannerError, load_planner
 from graspbench.planners.selection import GraspMaps, peak_pixels, select_grasps
 

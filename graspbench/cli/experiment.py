@@ -13,8 +13,10 @@ from graspbench.cli.options import (
     positive,
 )
 from graspbench.experiments.grid import (
+    CLUTTER_SIM_PROTOCOL,
     DEFAULT_INIT,
     DEFAULT_SEEDS,
+    SIM_PROTOCOL,
     ExperimentError,
     ExperimentSettings,
     compute_hours,
@@ -78,11 +80,17 @@ def _experiment(args: argparse.Namespace) -> int:
         seed=seeds[0],
         workers=args.workers,
         protocol=args.sim_protocol
-        or ("clutter-paper" if args.name == "clutter" else "isolated-paper"),
+        or (CLUTTER_SIM_PROTOCOL if args.name == "clutter" else SIM_PROTOCOL),
         objects=args.sim_objects,
     )
+    if (args.status or args.only) and args.name in ("planners", "claims"):
+        raise ExperimentError("--status and --only are for labels, sam, clutter and init")
+    if args.only and args.table is None and not args.status:
+        raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
     command = "graspbench " + " ".join(args.argv)
     rows, table = EXPERIMENTS[args.name](args, settings, seeds, command)
+    if table is None:
+        return 0
     print(f"{len(rows)} rows written to {table}")
     trained = [row for row in rows if "train_seconds" in row]
     if trained:
@@ -132,12 +140,16 @@ def _init_grid(args):
 def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: bool = False):
     """An experiment of training runs: its grid, its table in ``experiments.paper``."""
 
-    def run(args, settings, seeds, command) -> tuple[list[dict], Path]:
+    def run(args, settings, seeds, command) -> tuple[list[dict], Path | None]:
         from graspbench.experiments import paper
 
         table = args.table or getattr(paper, table_name)
         inits = INITS if every_init else None
-        rows = paper.run_table(grid(args), settings, table, command, seeds=seeds, inits=inits)
+        specs = paper.select_runs(grid(args), names(args.only or ""))
+        if args.status:
+            print(paper.status_markdown(paper.grid_status(specs, settings, seeds, inits)), end="")
+            return [], None
+        rows = paper.run_table(specs, settings, table, command, seeds=seeds, inits=inits)
         if plot:
             print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
         return rows, table
@@ -213,13 +225,28 @@ def register(commands) -> None:
     experiment.add_argument(
         "--sim-protocol",
         metavar="NAME|FILE",
-        help="protocol every run is evaluated on in simulation (default: isolated-paper; "
-        "clutter-paper for experiment clutter)",
+        help=f"protocol every run is evaluated on in simulation (default: {SIM_PROTOCOL}, "
+        f"household, 540 trials; {CLUTTER_SIM_PROTOCOL}, 100 rounds, for experiment clutter; "
+        "the tables made before them used isolated-paper and clutter-paper)",
     )
     experiment.add_argument(
         "--sim-objects",
         metavar="SET|DIR",
         help="object set of that protocol (default: the protocol's own)",
+    )
+    experiment.add_argument(
+        "--only",
+        metavar="RUNS",
+        help="labels, sam, clutter, init: train and tabulate only these runs (comma-separated "
+        "names of the table's run column, e.g. fcn-mlgsl-k2-all-sam_none) into their own "
+        "--table; the full command later reuses them",
+    )
+    experiment.add_argument(
+        "--status",
+        action="store_true",
+        help="labels, sam, clutter, init: print how far each run of the table (every seed) "
+        "has got, from its folder: done, training (epochs so far, best validation Top-1) or "
+        "not started, with the CPU hours recorded; trains and writes nothing",
     )
     experiment.add_argument(
         "--subset-images",

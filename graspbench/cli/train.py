@@ -47,7 +47,8 @@ TRAIN_FLAGS = {
 
 
 def _train(args: argparse.Namespace) -> int:
-    from graspbench.learning.train import log_path, train
+    from graspbench.learning.config import log_path
+    from graspbench.learning.train import train
 
     result = train(from_args(TrainArgs, args, TRAIN_FIELDS), resume=args.resume)
     meta = result.meta

@@ -33,6 +33,8 @@ from graspbench.learning.config import (
     LOSSES,
     SAM_PLACEMENTS,
     TrainArgs,
+    log_path,
+    state_path,
 )
 from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import ordered_map
@@ -50,6 +52,11 @@ DEFAULT_EPOCHS = 50
 DEFAULT_PATIENCE = 10
 """Epochs without a better validation Top-1 after which a run stops (as the recipe of the
 candidate checkpoints, ``models/candidates/``)."""
+SIM_PROTOCOL = "isolated"
+"""Protocol every run is evaluated on by default: the powered ``isolated`` household one (540
+trials), which separates two planners where the paper-sized 108 trials could not."""
+CLUTTER_SIM_PROTOCOL = "clutter"
+"""Protocol of ``experiment clutter``'s runs: the powered clutter removal (100 rounds)."""
 DEFAULT_SEEDS = (0, 1, 2)
 """Training seeds of every row of ``graspbench experiment``'s tables (a library call of
 ``run_table`` without ``seeds`` runs the settings' one seed)."""
@@ -176,7 +183,7 @@ class ExperimentSettings:
     workers: int = 1
     physical_images: int = 50
     scale_images: int = 100
-    protocol: str = "isolated-paper"
+    protocol: str = SIM_PROTOCOL
     objects: str | None = None
     overwrite: bool = False
     widths: tuple[float, ...] = WIDTH_SCALES
@@ -381,6 +388,81 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
             "(another dataset, seed or budget); use --overwrite or another --runs folder"
         )
     return row
+
+
+RUN_STATES = ("done", "training", "not started")
+"""What :func:`run_status` says of a run: finished (its ``result.json``), cut off with a
+saved training state or epoch log (it resumes from there), or never begun."""
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """How far one run of an experiment has got, read from its folder (trains nothing).
+
+    Attributes:
+        run: The run's name (its table row's ``run``).
+        seed: Its training seed.
+        init: Its initialisation.
+        state: One of ``RUN_STATES``.
+        epochs: Epochs trained so far (for a finished run, those it ran).
+        best_epoch: The epoch of the best validation Top-1 so far (None: none yet).
+        val_top1: That epoch's validation Top-1, a fraction (None: none yet).
+        seconds: Training seconds recorded so far (a finished run: the whole run's).
+        folder: The run's folder.
+    """
+
+    run: str
+    seed: int
+    init: str
+    state: str
+    epochs: int
+    best_epoch: int | None
+    val_top1: float | None
+    seconds: float
+    folder: Path
+
+
+def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
+    """Where ``spec`` under ``settings`` stands: from its ``result.json`` or its epoch log.
+
+    A folder holding a run made with other settings is reported by what it holds; the
+    experiment itself refuses it (see :func:`run_grid`).
+    """
+    folder = run_folder(spec, settings)
+    result = folder / RESULT
+    best: int | None
+    top1: float | None
+    if result.is_file():
+        try:
+            row = json.loads(result.read_text())["row"]
+            state, epochs = RUN_STATES[0], int(row["epochs"])
+            best, top1 = int(row["best_epoch"]), float(row["top1"])
+            seconds = float(row.get("run_seconds") or row["train_seconds"])
+        except (OSError, ValueError, KeyError, TypeError):
+            raise ExperimentError(f"{result}: unreadable run record; delete its folder") from None
+    else:
+        log = log_path(folder / CHECKPOINT)
+        rows: list[dict] = []
+        if log.is_file():
+            with open(log, newline="") as handle:
+                rows = list(csv.DictReader(handle))
+        started = bool(rows) or state_path(folder / CHECKPOINT).is_file()
+        bests = [row for row in rows if row.get("best") == "1"]
+        state, epochs = RUN_STATES[1] if started else RUN_STATES[2], len(rows)
+        best = int(bests[-1]["epoch"]) if bests else None
+        top1 = float(bests[-1]["val_top1"]) if bests else None
+        seconds = float(rows[-1]["seconds"]) if rows else 0.0
+    return RunStatus(
+        run=spec.name,
+        seed=settings.seed,
+        init=settings.init,
+        state=state,
+        epochs=epochs,
+        best_epoch=best,
+        val_top1=top1,
+        seconds=seconds,
+        folder=folder,
+    )
 
 
 def _no_setup() -> None:

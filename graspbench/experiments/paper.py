@@ -21,9 +21,13 @@ from graspbench.dataset.storage import read_manifest
 from graspbench.experiments.claims import SUMMARY_COLUMNS, summary_rows
 from graspbench.experiments.grid import (
     ROW_COLUMNS,
+    RUN_STATES,
+    ExperimentError,
     ExperimentSettings,
     RunSpec,
+    RunStatus,
     run_grid,
+    run_status,
     write_rows,
 )
 from graspbench.learning.config import SAM_PLACEMENTS
@@ -91,6 +95,59 @@ def clutter_grid(clutter_data: Path) -> list[RunSpec]:
         RunSpec("mlgsl", SAM_LABELS, images=train_images),
         RunSpec("mlgsl", SAM_LABELS, data=str(clutter_data)),
     ]
+
+
+def select_runs(specs: Sequence[RunSpec], only: Sequence[str]) -> list[RunSpec]:
+    """The runs of ``specs`` named in ``only`` (every run when it is empty), in table order.
+
+    Raises:
+        ExperimentError: If ``only`` names a run the experiment does not have.
+    """
+    if not only:
+        return list(specs)
+    known = [spec.name for spec in specs]
+    unknown = [name for name in only if name not in known]
+    if unknown:
+        raise ExperimentError(
+            f"no run named {', '.join(unknown)} in this experiment; its runs: {', '.join(known)}"
+        )
+    return [spec for spec in specs if spec.name in only]
+
+
+def grid_status(
+    specs: Sequence[RunSpec],
+    settings: ExperimentSettings,
+    seeds: Sequence[int],
+    inits: Sequence[str] | None = None,
+) -> list[RunStatus]:
+    """Every run of a table (each seed, each initialisation) with how far it has got."""
+    inits = list(inits) if inits else [settings.init]
+    return [
+        run_status(spec, replace(settings, seed=seed, init=init))
+        for seed in seeds
+        for init in inits
+        for spec in specs
+    ]
+
+
+def status_markdown(statuses: Sequence[RunStatus]) -> str:
+    """The grid's progress as a Markdown table and a closing count of runs and CPU hours."""
+    lines = [
+        "| run | seed | init | state | epochs | best epoch | val Top-1 | hours |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for status in statuses:
+        top1 = "-" if status.val_top1 is None else f"{status.val_top1:.3f}"
+        best = "-" if status.best_epoch is None else str(status.best_epoch)
+        lines.append(
+            f"| {status.run} | {status.seed} | {status.init} | {status.state} | "
+            f"{status.epochs} | {best} | {top1} | {status.seconds / 3600:.2f} |"
+        )
+    counts = ", ".join(f"{sum(s.state == state for s in statuses)} {state}" for state in RUN_STATES)
+    hours = sum(s.seconds for s in statuses) / 3600
+    lines.append("")
+    lines.append(f"{len(statuses)} runs: {counts}; {hours:.2f} CPU hours recorded so far")
+    return "\n".join(lines) + "\n"
 
 
 def run_table(

@@ -29,6 +29,16 @@ class TrainingError(GraspbenchError, ValueError):
     """Training that cannot start or that diverged (non-finite loss)."""
 
 
+def log_path(out: Path) -> Path:
+    """Where the epoch log of checkpoint ``out`` is written."""
+    return Path(out).with_suffix(".csv")
+
+
+def state_path(out: Path) -> Path:
+    """Where the training state of checkpoint ``out`` is written (``learning.train``)."""
+    return Path(out).with_suffix(".state.pt")
+
+
 DEFAULT_VAL_FRACTION = 0.1
 """Share of the images, the last ones by index, held out for validation."""
 

@@ -35,7 +35,7 @@ from graspbench.learning.checkpoint import (
     save_checkpoint,
     save_weights,
 )
-from graspbench.learning.config import TrainArgs, TrainingError
+from graspbench.learning.config import TrainArgs, TrainingError, log_path, state_path
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
@@ -70,16 +70,6 @@ LOG_COLUMNS = (
     "seconds",
     "best",
 )
-
-
-def log_path(out: Path) -> Path:
-    """Where the epoch log of checkpoint ``out`` is written."""
-    return Path(out).with_suffix(".csv")
-
-
-def state_path(out: Path) -> Path:
-    """Where the training state of checkpoint ``out`` is written (see the module doc)."""
-    return Path(out).with_suffix(".state.pt")
 
 
 @dataclass
