@@ -380,8 +380,7 @@ class _RayWorker:
             initializer, initargs, archive, env_vars = ray.get(setup[0])
             if archive is not None:
                 folder = Path(tempfile.mkdtemp(prefix="graspbench-worker-"))
-                with zipfile.ZipFile(io.BytesIO(archive)) as bundle:
-                    bundle.extractall(folder)
+                extract_archive(archive, folder)
                 os.chdir(folder)
             os.environ.update(env_vars)
             initializer(*initargs)
@@ -402,6 +401,18 @@ def _archive(files: Mapping[str, Path]) -> bytes | None:
                 inner = Path(name) / member.relative_to(path) if path.is_dir() else Path(name)
                 bundle.write(member, inner.as_posix())
     return buffer.getvalue()
+
+
+def folder_archive(folder: Path) -> bytes:
+    """Every file under ``folder`` as one zip archive (bytes), by its relative path."""
+    return _archive({".": Path(folder)}) or b""
+
+
+def extract_archive(archive: bytes, folder: Path) -> None:
+    """Unpack an archive of :func:`folder_archive` (or a job's shipment) into ``folder``."""
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(io.BytesIO(archive)) as bundle:
+        bundle.extractall(folder)
 
 
 def _ray_ordered_map(

@@ -58,6 +58,24 @@ def rows_without_timing(folder):
         ]
 
 
+def tiny_experiment(data, runs, **changes):
+    """Experiment settings for the tiny dataset: one epoch, little physics, the ci protocol."""
+    from graspbench.experiments.grid import ExperimentSettings
+
+    options = dict(
+        data=data,
+        runs=runs,
+        epochs=1,
+        physical_images=1,
+        scale_images=1,
+        protocol="ci",
+        objects="primitives",
+        widths=(1.0, 2.0),
+        patience=None,
+    )
+    return ExperimentSettings(**{**options, **changes})
+
+
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory):
     """The ISOLATED dataset, generated once per test session (do not modify it)."""

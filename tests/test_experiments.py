@@ -4,7 +4,7 @@ import csv
 from dataclasses import replace
 
 import pytest
-from conftest import ISOLATED
+from conftest import ISOLATED, tiny_experiment
 
 from graspbench.dataset.generate import generate_dataset
 from graspbench.experiments.grid import (
@@ -39,19 +39,7 @@ CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, imag
 SPECS = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
 
 
-def _settings(data, runs, **changes):
-    options = dict(
-        data=data,
-        runs=runs,
-        epochs=1,
-        physical_images=1,
-        scale_images=1,
-        protocol="ci",
-        objects="primitives",
-        widths=(1.0, 2.0),
-        patience=None,
-    )
-    return ExperimentSettings(**{**options, **changes})
+_settings = tiny_experiment
 
 
 def _tiny_options(data, tmp_path, protocol):
@@ -444,7 +432,7 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     )
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
     claims = run_cli("experiment", "claims", "--status")
-    assert claims.returncode == 2 and "--status and --only" in claims.stderr
+    assert claims.returncode == 2 and "--status, --only and --executor" in claims.stderr
     only = run_cli(
         "experiment",
         "sam",

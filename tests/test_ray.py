@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ISOLATED, TINY_CLUTTER, TINY_ISOLATED, rows_without_timing
+from conftest import ISOLATED, TINY_CLUTTER, TINY_ISOLATED, rows_without_timing, tiny_experiment
 
 from graspbench.dataset.generate import generate_dataset
 from graspbench.dataset.storage import load_dataset
@@ -163,3 +163,44 @@ def test_an_unreachable_cluster_is_refused_before_any_file(tmp_path):
         assert not (tmp_path / "run").exists()
     finally:
         ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+
+
+def test_an_experiment_on_ray_equals_the_local_one_and_resumes_a_cut_off_run(
+    tmp_path, small_dataset
+):
+    import json
+    from dataclasses import replace
+
+    from graspbench.experiments.grid import (
+        RESULT,
+        RunSpec,
+        run_folder,
+        run_grid,
+        train_args,
+    )
+    from graspbench.learning.train import train
+
+    specs = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
+
+    here = tiny_experiment(small_dataset, tmp_path / "local", epochs=2)
+    there = tiny_experiment(small_dataset, tmp_path / "ray", epochs=2)
+    # What an interruption during epoch 2 leaves of the first run, before the Ray sitting.
+    train(replace(train_args(specs[0], there), epochs=1), progress=False)
+    first_epoch = (run_folder(specs[0], there) / "model.csv").read_text().splitlines()[1]
+    local = list(run_grid(specs, here, progress=False))
+    remote = list(run_grid(specs, there, progress=False, executor=RAY))
+    timing = ("train_seconds", "run_seconds", "folder")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in remote] == [
+        {k: v for k, v in r.items() if k not in timing} for r in local
+    ]
+    for spec in specs:
+        folder = run_folder(spec, there)
+        assert (folder / "model.pt").is_file() and (folder / "sim" / "trials.csv").is_file()
+        # The record holds this machine's key, so the runs are reused here, not retrained.
+        key = json.loads((folder / RESULT).read_text())["key"]
+        assert key == json.loads((run_folder(spec, here) / RESULT).read_text())["key"]
+    log = (run_folder(specs[0], there) / "model.csv").read_text().splitlines()
+    assert len(log) == 3 and log[1] == first_epoch  # epoch 1 came from here, not retrained
+    stamp = (run_folder(specs[0], there) / "model.pt").stat().st_mtime_ns
+    assert list(run_grid(specs, there, progress=False, executor=RAY)) == remote
+    assert (run_folder(specs[0], there) / "model.pt").stat().st_mtime_ns == stamp

@@ -7,8 +7,10 @@ from pathlib import Path
 
 from graspbench.cli.fields import Flag, add_fields, from_args
 from graspbench.cli.options import (
+    add_executor_arguments,
     add_workers,
     epochs_or_off,
+    executor_of,
     names,
     positive,
 )
@@ -83,8 +85,13 @@ def _experiment(args: argparse.Namespace) -> int:
         or (CLUTTER_SIM_PROTOCOL if args.name == "clutter" else SIM_PROTOCOL),
         objects=args.sim_objects,
     )
-    if (args.status or args.only) and args.name in ("planners", "claims"):
-        raise ExperimentError("--status and --only are for labels, sam, clutter and init")
+    if (args.status or args.only or args.executor != "local") and args.name in (
+        "planners",
+        "claims",
+    ):
+        raise ExperimentError(
+            "--status, --only and --executor are for labels, sam, clutter and init"
+        )
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
     command = "graspbench " + " ".join(args.argv)
@@ -149,7 +156,9 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
         if args.status:
             print(paper.status_markdown(paper.grid_status(specs, settings, seeds, inits)), end="")
             return [], None
-        rows = paper.run_table(specs, settings, table, command, seeds=seeds, inits=inits)
+        rows = paper.run_table(
+            specs, settings, table, command, seeds=seeds, inits=inits, executor=executor_of(args)
+        )
         if plot:
             print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
         return rows, table
@@ -219,9 +228,10 @@ def register(commands) -> None:
     add_workers(
         experiment,
         default=defaults.workers,
-        what="runs trained at once, one process and thread each; protocol workers of the "
-        "planner table",
+        what="runs trained at once, one process (or Ray actor) and thread each; protocol "
+        "workers of the planner table",
     )
+    add_executor_arguments(experiment)
     experiment.add_argument(
         "--sim-protocol",
         metavar="NAME|FILE",

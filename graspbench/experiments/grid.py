@@ -18,7 +18,7 @@ import json
 import shutil
 import time
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -37,7 +37,14 @@ from graspbench.learning.config import (
     state_path,
 )
 from graspbench.outputs import replaced_on_success, write_text_atomically
-from graspbench.parallel import ordered_map
+from graspbench.parallel import (
+    SHIPPED_OBJECTS,
+    Executor,
+    extract_archive,
+    folder_archive,
+    ordered_map,
+    shipment,
+)
 
 RESULT = "result.json"
 """A finished run's record (its key and its table row), written last and atomically."""
@@ -470,12 +477,26 @@ def _no_setup() -> None:
 
 
 def run_grid(
-    specs: Iterable[RunSpec], settings: ExperimentSettings, progress: bool = True
+    specs: Iterable[RunSpec],
+    settings: ExperimentSettings,
+    progress: bool = True,
+    executor: Executor | None = None,
 ) -> Iterator[dict]:
     """Each run's row in ``specs`` order, training only runs not already cached.
 
     The dataset and the cached runs are checked before this returns, so a bad experiment
     fails before any table is opened; the runs themselves happen as rows are taken.
+
+    Args:
+        specs: The runs, in table order.
+        settings: What they share.
+        progress: Show a progress bar.
+        executor: Where the runs train (None: ``settings.workers`` local processes). On a
+            Ray executor each run is one task of one CPU: the datasets, the protocol's
+            object set and what a cut-off run left in its folder travel with the job, and
+            the finished run's folder comes back, so no node needs a shared filesystem.
+            The rows are the local ones (the tests check it); a run cut off on the
+            cluster starts again from what its folder held here.
 
     Raises:
         DatasetError: If the dataset cannot be read.
@@ -488,6 +509,8 @@ def run_grid(
     from graspbench.protocols.spec import load_protocol
     from graspbench.sim.objectsets import object_set
 
+    if executor is not None:
+        executor.require()
     object_set(load_protocol(settings.protocol).with_overrides(objects=settings.objects).objects)
     specs = list(specs)
     if len(set(specs)) != len(specs):
@@ -496,14 +519,112 @@ def run_grid(
     cached = {spec: _cached_row(spec, settings, hashes[spec]) for spec in specs}
     todo = [(spec, settings, hashes[spec]) for spec in specs if cached[spec] is None]
     folders = [str(run_folder(spec, settings)) for spec in specs]
-    rows = _rows(specs, cached, todo, settings.workers, progress)
+    if executor is not None and executor.kind == "ray":
+        fresh = _shipped_runs(todo, settings, executor)
+    else:
+        workers = min(settings.workers, max(len(todo), 1))
+        fresh = ordered_map(_no_setup, (), execute_run, todo, workers)
+    rows = _rows(specs, cached, fresh, len(todo), progress)
     return ({**row, "folder": folder} for row, folder in zip(rows, folders, strict=True))
 
 
-def _rows(specs, cached, todo, workers, progress) -> Iterator[dict]:
-    fresh = ordered_map(_no_setup, (), execute_run, todo, min(workers, max(len(todo), 1)))
+SHIPPED_DATA = "files/data"
+"""Where a Ray job's datasets are put in its workers' working directory."""
+SHIPPED_RUNS = "runs"
+"""The run folders' root in a Ray worker's working directory."""
+
+
+def _shipped_runs(
+    todo: Sequence[tuple[RunSpec, ExperimentSettings, str]],
+    settings: ExperimentSettings,
+    executor: Executor,
+) -> Iterator[dict]:
+    """Train ``todo`` on a Ray executor; put each run's folder here and yield its row."""
+    from graspbench.protocols.spec import load_protocol
+
+    protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
+    ship = shipment(executor, protocol.objects, None)
+    files = dict(ship.files)
+    shipped_data: dict[str, str] = {}
+    for index, data in enumerate(dict.fromkeys(str(run_data(s, settings)) for s, _, _ in todo)):
+        # The folder's own name is kept: a run trained on another dataset is named by it.
+        shipped_data[data] = f"{SHIPPED_DATA}/{index}/{Path(data).name}"
+        files[shipped_data[data]] = Path(data)
+        files.update(_dataset_objects(Path(data)))
+    remote_protocol = settings.protocol
+    if Path(settings.protocol).is_file():
+        remote_protocol = f"{SHIPPED_DATA}/protocol/{Path(settings.protocol).name}"
+        files[remote_protocol] = Path(settings.protocol)
+    remote = replace(
+        settings,
+        data=Path(shipped_data.get(str(settings.data), str(settings.data))),
+        runs=Path(SHIPPED_RUNS),
+        protocol=remote_protocol,
+        objects=ship.objects if settings.objects is not None else None,
+        workers=1,
+    )
+    jobs = []
+    for spec, _, data_hash in todo:
+        there = spec if spec.data is None else replace(spec, data=shipped_data[str(spec.data)])
+        folder = run_folder(spec, settings)
+        left = folder_archive(folder) if folder.is_dir() else None
+        jobs.append((there, remote, data_hash, left))
+    results = ordered_map(
+        _no_setup, (), execute_shipped, jobs, executor, files=files, env_vars=ship.env_vars
+    )
+    for (spec, _, data_hash), (row, archive) in zip(todo, results, strict=True):
+        folder = run_folder(spec, settings)
+        if folder.is_dir():
+            shutil.rmtree(folder)
+        extract_archive(archive, folder)
+        # The record's key is this machine's (its paths), not the worker's copy's.
+        record = json.loads((folder / RESULT).read_text())
+        record["key"] = run_key(spec, settings, data_hash)
+        write_text_atomically(folder / RESULT, json.dumps(record, indent=2) + "\n")
+        yield row
+
+
+def _dataset_objects(data: Path) -> dict[str, Path]:
+    """The object set a dataset's scenes are rebuilt from, to ship with a Ray job.
+
+    Raises:
+        ExperimentError: If the dataset was made from an object folder given by an absolute
+            path, which a worker could not resolve.
+    """
+    from graspbench.sim.objectsets import SET_NAMES, SHIPPED_SETS, objects_root
+
+    objects = str(read_manifest(data)["options"]["objects"])
+    if objects in SHIPPED_SETS:
+        return {f"{SHIPPED_OBJECTS}/{objects}": objects_root() / objects}
+    if objects in SET_NAMES:  # made in code (the primitives): nothing to ship
+        return {}
+    if Path(objects).is_absolute():
+        raise ExperimentError(
+            f"{data} was made from the object folder {objects}, an absolute path that Ray "
+            "workers cannot resolve; rebuild it from a relative path or run it locally"
+        )
+    return {objects: Path(objects)}
+
+
+def execute_shipped(job: tuple[RunSpec, ExperimentSettings, str, bytes | None]) -> tuple:
+    """A Ray worker's run: restore what its folder held, run it, return row and folder.
+
+    Returns:
+        The run's row and its folder as a zip archive (:func:`folder_archive`).
+    """
+    spec, settings, data_hash, left = job
+    folder = run_folder(spec, settings)
+    if folder.is_dir():  # an earlier task of this actor, retried
+        shutil.rmtree(folder)
+    if left is not None:
+        extract_archive(left, folder)
+    row = execute_run((spec, settings, data_hash))
+    return row, folder_archive(folder)
+
+
+def _rows(specs, cached, fresh, todo, progress) -> Iterator[dict]:
     bar = tqdm(total=len(specs), unit="run", disable=None if progress else True)
-    bar.update(len(specs) - len(todo))
+    bar.update(len(specs) - todo)
     for spec in specs:
         row = cached[spec]
         if row is None:

@@ -31,6 +31,7 @@ from graspbench.experiments.grid import (
     write_rows,
 )
 from graspbench.learning.config import SAM_PLACEMENTS
+from graspbench.parallel import Executor
 
 LABEL_COUNTS = (2, 4, 16)
 """K of the data-efficiency experiment (the paper's 2, 4 and 16)."""
@@ -158,6 +159,7 @@ def run_table(
     progress: bool = True,
     seeds: Sequence[int] | None = None,
     inits: Sequence[str] | None = None,
+    executor: Executor | None = None,
 ) -> list[dict]:
     """Run (or reuse) every run, write ``table`` row by row and the command beside it.
 
@@ -172,11 +174,13 @@ def run_table(
             standard deviation over them.
         inits: Repeat the runs (of each seed) with each initialisation, one block of rows
             each (default: the settings' initialisation only).
+        executor: Where the runs train (None: ``settings.workers`` local processes; see
+            :func:`graspbench.experiments.grid.run_grid` for Ray).
     """
     seeds = list(seeds) if seeds else [settings.seed]
     inits = list(inits) if inits else [settings.init]
     grids = [
-        run_grid(specs, replace(settings, seed=seed, init=init), progress)
+        run_grid(specs, replace(settings, seed=seed, init=init), progress, executor)
         for seed in seeds
         for init in inits
     ]

@@ -48,11 +48,12 @@ from graspbench.outputs import replaced_on_success
 from graspbench.provenance import package_versions
 
 STATE_FORMAT = 1
-EXTENSIBLE_SETTINGS = ("epochs", "patience", "threads", "out")
+EXTENSIBLE_SETTINGS = ("epochs", "patience", "threads", "out", "data")
 """Settings a resumed run may change: the epoch cap (not below the epochs trained), the
 stopping rule, the CPU threads (a resumed run equals an uninterrupted one bit for bit only
-with the same threads) and the checkpoint's path. Every other setting must be the one the
-state was trained with."""
+with the same threads), the checkpoint's path and the dataset's (a copy elsewhere, as on a
+Ray worker: its manifest hash must still be the state's). Every other setting must be the
+one the state was trained with."""
 
 
 class ResumeError(TrainingError):
