@@ -444,3 +444,12 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     )
     assert only.returncode == 0, only.stderr
     assert [r["sam"] for r in _read(tmp_path / "o.csv")] == ["up"]
+
+
+def test_the_shipped_planners_epochs_are_those_their_epoch_logs_ran():
+    from graspbench.experiments.planners import SHIPPED
+    from graspbench.planners.learned import models_root
+
+    for name in ("mlgsl", "ggcnn2"):
+        log = _read(models_root() / f"{name}.csv")
+        assert SHIPPED[name].epochs == len(log) == int(log[-1]["epoch"]), name

@@ -72,8 +72,9 @@ SHIPPED = {
     "mlgsl": PlannerEntry("mlgsl", "mlgsl", loss="mlgsl", labels_per_image=2, epochs=50),
     "oracle": PlannerEntry("oracle", "oracle"),
 }
-"""The registry's planners with their shipped checkpoints (epochs: see the model cards); the
-``oracle`` is privileged (it tries grasps in the simulator) and bounds the others."""
+"""The registry's planners with their shipped checkpoints (epochs: the rows of their epoch
+logs, ``models/<name>.csv``, which a test checks); the ``oracle`` is privileged (it tries
+grasps in the simulator) and bounds the others."""
 TRAINED = {
     "ggcnn2-k16": RunSpec("imgmse", 16, arch="ggcnn2"),
     "ggcnn2-k2": RunSpec("imgmse", 2, arch="ggcnn2"),
