@@ -403,6 +403,37 @@ def _archive(files: Mapping[str, Path]) -> bytes | None:
     return buffer.getvalue()
 
 
+def _ray_result(ray, ref) -> Any:
+    """A task's result; a task that raised raises its own exception here."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        cause = exc.cause if isinstance(exc.cause, BaseException) else None
+        if cause is not None:
+            raise cause from None
+        raise
+
+
+def _ray_as_completed(ray, actors: list, setup: list, function, items) -> Iterator[tuple]:
+    """``(index, result)`` as tasks finish; the actor that finished takes the next item."""
+    pending = enumerate(items)
+    running: dict = {}  # ObjectRef -> (index, actor)
+
+    def submit(actor) -> None:
+        for index, item in pending:
+            running[actor.run.remote(setup, function, item)] = (index, actor)
+            return
+
+    for actor in actors:
+        submit(actor)
+    while running:
+        (ref,), _ = ray.wait(list(running), num_returns=1)
+        index, actor = running.pop(ref)
+        result = _ray_result(ray, ref)
+        submit(actor)
+        yield index, result
+
+
 def folder_archive(folder: Path) -> bytes:
     """Every file under ``folder`` as one zip archive (bytes), by its relative path."""
     return _archive({".": Path(folder)}) or b""
@@ -415,6 +446,39 @@ def extract_archive(archive: bytes, folder: Path) -> None:
         bundle.extractall(folder)
 
 
+def completed_map(
+    initializer: Callable[..., None],
+    initargs: tuple,
+    function: Callable[[Any], Any],
+    items: Iterable[Any],
+    workers: int | Executor,
+    files: Mapping[str, Path] | None = None,
+    env_vars: Mapping[str, str] | None = None,
+) -> Iterator[tuple[int, Any]]:
+    """Yield ``(index, function(item))`` for every item as it finishes, for long items.
+
+    On Ray each actor holds one item at a time and gets the next one as soon as it is
+    free, so one long item delays no other; the caller writes each result as it comes. A
+    local executor yields in item order (see :func:`ordered_map` for the arguments).
+    """
+    executor = workers if isinstance(workers, Executor) else Executor(workers=workers)
+    if executor.kind == "ray":
+        yield from _ray_ordered_map(
+            initializer,
+            initargs,
+            function,
+            items,
+            executor,
+            files or {},
+            env_vars or {},
+            in_order=False,
+        )
+        return
+    yield from enumerate(
+        ordered_map(initializer, initargs, function, items, executor, None, files, env_vars)
+    )
+
+
 def _ray_ordered_map(
     initializer: Callable[..., None],
     initargs: tuple,
@@ -423,7 +487,13 @@ def _ray_ordered_map(
     executor: Executor,
     files: Mapping[str, Path],
     env_vars: Mapping[str, str],
+    in_order: bool = True,
 ) -> Iterator[Any]:
+    """Ray's map: results in item order, or ``(index, result)`` pairs as they finish.
+
+    With ``in_order`` False each actor holds one item at a time and a free actor takes the
+    next item.
+    """
     ray = _import_ray()
     started_here = False
     actors: list = []
@@ -452,6 +522,9 @@ def _ray_ordered_map(
             **({"runtime_env": {"env_vars": pins}} if pins else {}),
         )(_RayWorker)
         actors = [actor_class.remote() for _ in range(executor.workers)]
+        if not in_order:
+            yield from _ray_as_completed(ray, actors, setup, function, items)
+            return
         pending = iter(items)
         queue: list = []  # (ObjectRef) in item order
         next_actor = 0
@@ -469,14 +542,7 @@ def _ray_ordered_map(
 
         submit(len(actors) * RAY_IN_FLIGHT)
         while queue:
-            ref = queue.pop(0)
-            try:
-                result = ray.get(ref)
-            except ray.exceptions.RayTaskError as exc:
-                cause = exc.cause if isinstance(exc.cause, BaseException) else None
-                if cause is not None:
-                    raise cause from None
-                raise
+            result = _ray_result(ray, queue.pop(0))
             submit(1)
             yield result
     finally:

@@ -453,3 +453,31 @@ def test_the_shipped_planners_epochs_are_those_their_epoch_logs_ran():
     for name in ("mlgsl", "ggcnn2"):
         log = _read(models_root() / f"{name}.csv")
         assert SHIPPED[name].epochs == len(log) == int(log[-1]["epoch"]), name
+
+
+def test_a_run_on_its_own_dataset_is_reused_whatever_path_names_that_dataset(
+    tmp_path, small_dataset, monkeypatch
+):
+    import os
+
+    settings = _settings(small_dataset, tmp_path / "runs", physical_images=0)
+    absolute = RunSpec("mlgsl", 1, data=str(small_dataset))
+    first = next(run_grid([absolute], settings, progress=False))
+    monkeypatch.chdir(tmp_path)
+    relative = RunSpec("mlgsl", 1, data=os.path.relpath(small_dataset))
+    assert run_folder(relative, settings) == run_folder(absolute, settings)
+    again = next(run_grid([relative], settings, progress=False))  # its manifest hash decides
+    assert again["run_seconds"] == first["run_seconds"]
+
+
+def test_only_other_runs_of_labels_write_their_table_without_a_plot(
+    tmp_path, small_dataset, run_cli
+):
+    options = _tiny_options(small_dataset, tmp_path, "ci")
+    table = tmp_path / "pix.csv"
+    done = run_cli(
+        "experiment", "labels", *options, "--only", "fcn-pixmse-k16-all-sam_none", "--table", table
+    )
+    assert done.returncode == 0, done.stderr
+    assert [r["loss"] for r in _read(table)] == ["pixmse"]
+    assert not table.with_suffix(".png").exists() and "plot written" not in done.stdout

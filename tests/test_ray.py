@@ -17,7 +17,7 @@ from conftest import ISOLATED, TINY_CLUTTER, TINY_ISOLATED, rows_without_timing,
 
 from graspbench.dataset.generate import generate_dataset
 from graspbench.dataset.storage import load_dataset
-from graspbench.parallel import Executor, ExecutorError, ordered_map
+from graspbench.parallel import Executor, ExecutorError, completed_map, ordered_map
 from graspbench.protocols.runner import RunError, run_protocol
 from graspbench.protocols.spec import load_protocol
 
@@ -165,42 +165,96 @@ def test_an_unreachable_cluster_is_refused_before_any_file(tmp_path):
         ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
 
 
+def _comparable(rows):
+    """Rows without their timings and folders, NaN made comparable (JSON text)."""
+    import json
+
+    timing = ("train_seconds", "run_seconds", "folder")
+    return [json.dumps({k: v for k, v in r.items() if k not in timing}) for r in rows]
+
+
+def test_an_experiment_run_on_ray_is_the_local_run(tmp_path, small_dataset):
+    import json
+
+    from graspbench.experiments.grid import RESULT, RunSpec, run_folder, run_grid
+
+    # Its own dataset path: the worker's copy is elsewhere, the record keeps this one.
+    spec = RunSpec("mlgsl", 1, data=str(small_dataset))
+    here = tiny_experiment(small_dataset, tmp_path / "local", physical_images=0)
+    there = tiny_experiment(small_dataset, tmp_path / "ray", physical_images=0)
+    local = list(run_grid([spec], here, progress=False))
+    remote = list(run_grid([spec], there, progress=False, executor=RAY))
+    assert _comparable(remote) == _comparable(local)
+    record = json.loads((run_folder(spec, there) / RESULT).read_text())
+    assert record["key"]["spec"]["data"] == str(small_dataset)
+    again = list(run_grid([spec], there, progress=False))  # reused here, not retrained
+    assert _comparable(again) == _comparable(remote)
+    assert again[0]["run_seconds"] == remote[0]["run_seconds"]
+
+
+@pytest.mark.slow
 def test_an_experiment_on_ray_equals_the_local_one_and_resumes_a_cut_off_run(
-    tmp_path, small_dataset
+    tmp_path, small_dataset, monkeypatch
 ):
     import json
+    import shutil
     from dataclasses import replace
 
     from graspbench.experiments.grid import (
         RESULT,
+        ExperimentError,
         RunSpec,
         run_folder,
         run_grid,
         train_args,
     )
+    from graspbench.experiments.paper import run_table
     from graspbench.learning.train import train
+    from graspbench.protocols.spec import protocols_root
+    from graspbench.sim.objectsets import objects_root
 
-    specs = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
-
-    here = tiny_experiment(small_dataset, tmp_path / "local", epochs=2)
-    there = tiny_experiment(small_dataset, tmp_path / "ray", epochs=2)
+    # What a user's own files look like to the workers: a protocol file and an object
+    # folder relative to the working directory, a second dataset by its absolute path.
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(objects_root() / "household", "mine")
+    Path("tiny.toml").write_text((protocols_root() / "ci.toml").read_text())
+    specs = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2, data=str(small_dataset))]
+    options = dict(epochs=2, protocol="tiny.toml", objects="mine", physical_images=0, workers=2)
+    here = tiny_experiment(small_dataset, Path("local"), **options)
+    there = tiny_experiment(small_dataset, Path("ray"), **options)
     # What an interruption during epoch 2 leaves of the first run, before the Ray sitting.
     train(replace(train_args(specs[0], there), epochs=1), progress=False)
     first_epoch = (run_folder(specs[0], there) / "model.csv").read_text().splitlines()[1]
-    local = list(run_grid(specs, here, progress=False))
-    remote = list(run_grid(specs, there, progress=False, executor=RAY))
-    timing = ("train_seconds", "run_seconds", "folder")
-    assert [{k: v for k, v in r.items() if k not in timing} for r in remote] == [
-        {k: v for k, v in r.items() if k not in timing} for r in local
-    ]
-    for spec in specs:
-        folder = run_folder(spec, there)
+    local = run_table(specs, here, Path("local.csv"), "x", progress=False, seeds=[0, 1])
+    remote = run_table(
+        specs, there, Path("ray.csv"), "x", progress=False, seeds=[0, 1], executor=RAY
+    )
+    assert _comparable(remote) == _comparable(local)
+    assert {r["sim_objects"] for r in remote} == {"mine"} and len(remote) == 4
+    for row in local:
+        spec = specs[0] if row["run"] == specs[0].name else specs[1]
+        seeded = replace(there, seed=int(row["seed"]))
+        folder = run_folder(spec, seeded)
         assert (folder / "model.pt").is_file() and (folder / "sim" / "trials.csv").is_file()
-        # The record holds this machine's key, so the runs are reused here, not retrained.
+        # The record holds this machine's key (its dataset path), so the run is reused here.
         key = json.loads((folder / RESULT).read_text())["key"]
-        assert key == json.loads((run_folder(spec, here) / RESULT).read_text())["key"]
+        mine = run_folder(spec, replace(here, seed=int(row["seed"]))) / RESULT
+        assert key == json.loads(mine.read_text())["key"]
+        assert rows_without_timing(folder / "sim") == rows_without_timing(mine.parent / "sim")
     log = (run_folder(specs[0], there) / "model.csv").read_text().splitlines()
     assert len(log) == 3 and log[1] == first_epoch  # epoch 1 came from here, not retrained
-    stamp = (run_folder(specs[0], there) / "model.pt").stat().st_mtime_ns
-    assert list(run_grid(specs, there, progress=False, executor=RAY)) == remote
-    assert (run_folder(specs[0], there) / "model.pt").stat().st_mtime_ns == stamp
+    stamp = (run_folder(specs[1], there) / "model.pt").stat().st_mtime_ns
+    again = list(run_grid(specs, there, progress=False, executor=RAY))
+    assert _comparable(again) == _comparable(remote[:2])
+    assert (run_folder(specs[1], there) / "model.pt").stat().st_mtime_ns == stamp
+    # A path the workers could not resolve is refused before anything trains.
+    absolute = replace(there, objects=str(tmp_path / "mine"), runs=Path("other"))
+    with pytest.raises(ExperimentError, match="on Ray, give it relative"):
+        run_grid(specs, absolute, progress=False, executor=RAY)
+    assert not Path("other").exists()
+
+
+def test_completed_items_come_back_with_their_index():
+    assert sorted(completed_map(int, (), abs, range(-3, 3), RAY)) == [
+        (i, abs(i - 3)) for i in range(6)
+    ]

@@ -159,8 +159,9 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
         rows = paper.run_table(
             specs, settings, table, command, seeds=seeds, inits=inits, executor=executor_of(args)
         )
-        if plot:
-            print(f"plot written to {paper.plot_labels(rows, table.with_suffix('.png'))}")
+        drawn = paper.plot_labels(rows, table.with_suffix(".png")) if plot else None
+        if drawn is not None:
+            print(f"plot written to {drawn}")
         return rows, table
 
     return run
@@ -255,8 +256,9 @@ def register(commands) -> None:
         "--status",
         action="store_true",
         help="labels, sam, clutter, init: print how far each run of the table (every seed) "
-        "has got, from its folder: done, training (epochs so far, best validation Top-1) or "
-        "not started, with the CPU hours recorded; trains and writes nothing",
+        "has got, as its folder says: done, training (epochs so far, best validation Top-1) "
+        "or not started, with the CPU hours recorded (whether a done run's settings match is "
+        "checked when the experiment runs); trains and writes nothing",
     )
     experiment.add_argument(
         "--subset-images",

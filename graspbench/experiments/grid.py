@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import tempfile
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -40,10 +41,10 @@ from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import (
     SHIPPED_OBJECTS,
     Executor,
+    completed_map,
     extract_archive,
     folder_archive,
     ordered_map,
-    shipment,
 )
 
 RESULT = "result.json"
@@ -387,7 +388,7 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
         key, row = record["key"], record["row"]
     except (OSError, ValueError, KeyError, TypeError):
         raise ExperimentError(f"{path}: unreadable run record; delete its folder") from None
-    if key != run_key(spec, settings, data_hash):
+    if not _same_run(key, run_key(spec, settings, data_hash)):
         if settings.overwrite:
             return None
         raise ExperimentError(
@@ -395,6 +396,23 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
             "(another dataset, seed or budget); use --overwrite or another --runs folder"
         )
     return row
+
+
+def _same_run(saved: dict, wanted: dict) -> bool:
+    """Whether two run keys name the same run: equal but for the path of a run's own dataset.
+
+    The dataset's contents are in the key (its manifest hash), and the folder is named by
+    the dataset's folder name, so the same dataset given by another path (relative or
+    absolute, or a Ray worker's copy) is the same run.
+    """
+
+    def without_path(key: dict) -> dict:
+        spec = key.get("spec")
+        if not isinstance(spec, dict):
+            return key
+        return {**key, "spec": {k: v for k, v in spec.items() if k != "data"}}
+
+    return without_path(saved) == without_path(wanted)
 
 
 RUN_STATES = ("done", "training", "not started")
@@ -484,26 +502,42 @@ def run_grid(
 ) -> Iterator[dict]:
     """Each run's row in ``specs`` order, training only runs not already cached.
 
-    The dataset and the cached runs are checked before this returns, so a bad experiment
+    The same as :func:`run_grids` with one settings.
+    """
+    return run_grids(specs, [settings], progress, executor)
+
+
+def run_grids(
+    specs: Iterable[RunSpec],
+    settings: Sequence[ExperimentSettings],
+    progress: bool = True,
+    executor: Executor | None = None,
+) -> Iterator[dict]:
+    """Each run's row, ``specs`` in order for each settings in order, training the missing.
+
+    The runs of every settings (a table's seeds) share one pool of workers. The datasets,
+    the protocols and the cached runs are checked before this returns, so a bad experiment
     fails before any table is opened; the runs themselves happen as rows are taken.
 
     Args:
         specs: The runs, in table order.
-        settings: What they share.
+        settings: One block of rows each (a seed, an initialisation).
         progress: Show a progress bar.
-        executor: Where the runs train (None: ``settings.workers`` local processes). On a
-            Ray executor each run is one task of one CPU: the datasets, the protocol's
-            object set and what a cut-off run left in its folder travel with the job, and
-            the finished run's folder comes back, so no node needs a shared filesystem.
-            The rows are the local ones (the tests check it); a run cut off on the
-            cluster starts again from what its folder held here.
+        executor: Where the runs train (None: ``settings[0].workers`` local processes). On
+            a Ray executor each run is one task of one CPU, given to whichever actor is
+            free: the datasets, the object sets and the protocol file, and what a cut-off
+            run left in its folder here travel with the job, and each finished run's folder
+            is written here as soon as it comes back, so no node needs a shared filesystem
+            and an interruption keeps every finished run. The rows are those of a local
+            run (a test compares them); a run cut off on the cluster starts again from what
+            its folder held here.
 
     Raises:
-        DatasetError: If the dataset cannot be read.
+        DatasetError: If a dataset cannot be read.
         ProtocolError / UnknownObjectSetError: If the simulated evaluation's protocol or
             object set is unusable (checked here, not after the first training).
-        ExperimentError: If a run is listed twice or its folder holds a run made with
-            other settings.
+        ExperimentError: If a run is listed twice, its folder holds a run made with other
+            settings, or (Ray) a path cannot reach the workers.
     """
     from graspbench.learning.checkpoint import manifest_hash
     from graspbench.protocols.spec import load_protocol
@@ -511,99 +545,146 @@ def run_grid(
 
     if executor is not None:
         executor.require()
-    object_set(load_protocol(settings.protocol).with_overrides(objects=settings.objects).objects)
     specs = list(specs)
     if len(set(specs)) != len(specs):
         raise ExperimentError("an experiment lists the same run twice")
-    hashes = {spec: manifest_hash(read_manifest(run_data(spec, settings))) for spec in specs}
-    cached = {spec: _cached_row(spec, settings, hashes[spec]) for spec in specs}
-    todo = [(spec, settings, hashes[spec]) for spec in specs if cached[spec] is None]
-    folders = [str(run_folder(spec, settings)) for spec in specs]
+    hashes: dict[str, str] = {}
+    plan: list[tuple[RunSpec, ExperimentSettings, str, dict | None]] = []
+    for each in settings:
+        object_set(load_protocol(each.protocol).with_overrides(objects=each.objects).objects)
+        for spec in specs:
+            data = str(run_data(spec, each))
+            if data not in hashes:
+                hashes[data] = manifest_hash(read_manifest(Path(data)))
+            plan.append((spec, each, hashes[data], _cached_row(spec, each, hashes[data])))
+    todo = [(spec, each, data_hash) for spec, each, data_hash, row in plan if row is None]
     if executor is not None and executor.kind == "ray":
-        fresh = _shipped_runs(todo, settings, executor)
+        fresh = _shipped_runs(todo, executor)
     else:
-        workers = min(settings.workers, max(len(todo), 1))
+        workers = min(settings[0].workers if settings else 1, max(len(todo), 1))
         fresh = ordered_map(_no_setup, (), execute_run, todo, workers)
-    rows = _rows(specs, cached, fresh, len(todo), progress)
-    return ({**row, "folder": folder} for row, folder in zip(rows, folders, strict=True))
+    return _rows(plan, fresh, len(todo), progress)
 
 
 SHIPPED_DATA = "files/data"
 """Where a Ray job's datasets are put in its workers' working directory."""
-SHIPPED_RUNS = "runs"
+SHIPPED_RUNS = "files/runs"
 """The run folders' root in a Ray worker's working directory."""
 
 
-def _shipped_runs(
-    todo: Sequence[tuple[RunSpec, ExperimentSettings, str]],
-    settings: ExperimentSettings,
-    executor: Executor,
-) -> Iterator[dict]:
-    """Train ``todo`` on a Ray executor; put each run's folder here and yield its row."""
-    from graspbench.protocols.spec import load_protocol
+def _shipped_path(path: str, what: str) -> str:
+    """A path that a Ray job ships as it is: relative, inside the working directory.
 
-    protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
-    ship = shipment(executor, protocol.objects, None)
-    files = dict(ship.files)
-    shipped_data: dict[str, str] = {}
-    for index, data in enumerate(dict.fromkeys(str(run_data(s, settings)) for s, _, _ in todo)):
-        # The folder's own name is kept: a run trained on another dataset is named by it.
-        shipped_data[data] = f"{SHIPPED_DATA}/{index}/{Path(data).name}"
-        files[shipped_data[data]] = Path(data)
-        files.update(_dataset_objects(Path(data)))
-    remote_protocol = settings.protocol
-    if Path(settings.protocol).is_file():
-        remote_protocol = f"{SHIPPED_DATA}/protocol/{Path(settings.protocol).name}"
-        files[remote_protocol] = Path(settings.protocol)
-    remote = replace(
-        settings,
-        data=Path(shipped_data.get(str(settings.data), str(settings.data))),
-        runs=Path(SHIPPED_RUNS),
-        protocol=remote_protocol,
-        objects=ship.objects if settings.objects is not None else None,
-        workers=1,
-    )
-    jobs = []
-    for spec, _, data_hash in todo:
-        there = spec if spec.data is None else replace(spec, data=shipped_data[str(spec.data)])
-        folder = run_folder(spec, settings)
-        left = folder_archive(folder) if folder.is_dir() else None
-        jobs.append((there, remote, data_hash, left))
-    results = ordered_map(
-        _no_setup, (), execute_shipped, jobs, executor, files=files, env_vars=ship.env_vars
-    )
-    for (spec, _, data_hash), (row, archive) in zip(todo, results, strict=True):
-        folder = run_folder(spec, settings)
-        if folder.is_dir():
-            shutil.rmtree(folder)
-        extract_archive(archive, folder)
-        # The record's key is this machine's (its paths), not the worker's copy's.
-        record = json.loads((folder / RESULT).read_text())
-        record["key"] = run_key(spec, settings, data_hash)
-        write_text_atomically(folder / RESULT, json.dumps(record, indent=2) + "\n")
-        yield row
-
-
-def _dataset_objects(data: Path) -> dict[str, Path]:
-    """The object set a dataset's scenes are rebuilt from, to ship with a Ray job.
+    Object folders and protocol files appear in a run's rows and tables as given, so they
+    travel under the same name for the rows to be those of a local run.
 
     Raises:
-        ExperimentError: If the dataset was made from an object folder given by an absolute
-            path, which a worker could not resolve.
+        ExperimentError: If the path is absolute, climbs out with ``..`` or is missing.
     """
+    candidate = Path(path)
+    if candidate.is_absolute() or ".." in candidate.parts:
+        raise ExperimentError(
+            f"{what} {path}: on Ray, give it relative to the working directory without "
+            "'..' (it is shipped under that name, and rows record it as given)"
+        )
+    if not candidate.exists():
+        raise ExperimentError(f"{what} {path} does not exist")
+    return path
+
+
+def _objects_files(objects: str, what: str) -> dict[str, Path]:
+    """The files a Ray job ships for an object set (a shipped set, primitives or a folder)."""
     from graspbench.sim.objectsets import SET_NAMES, SHIPPED_SETS, objects_root
 
-    objects = str(read_manifest(data)["options"]["objects"])
     if objects in SHIPPED_SETS:
         return {f"{SHIPPED_OBJECTS}/{objects}": objects_root() / objects}
     if objects in SET_NAMES:  # made in code (the primitives): nothing to ship
         return {}
-    if Path(objects).is_absolute():
-        raise ExperimentError(
-            f"{data} was made from the object folder {objects}, an absolute path that Ray "
-            "workers cannot resolve; rebuild it from a relative path or run it locally"
+    return {_shipped_path(objects, what): Path(objects)}
+
+
+def _shipped_runs(
+    todo: Sequence[tuple[RunSpec, ExperimentSettings, str]], executor: Executor
+) -> Iterator[dict]:
+    """Prepare ``todo`` for a Ray executor now; the rows (in order) as runs come back."""
+    from graspbench.protocols.spec import load_protocol
+    from graspbench.sim.objectsets import OBJECTS_ENV
+
+    files: dict[str, Path] = {}
+    shipped_data: dict[str, str] = {}
+    jobs = []
+    for spec, settings, data_hash in todo:
+        protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
+        if Path(settings.protocol).suffix == ".toml":
+            files[_shipped_path(settings.protocol, "protocol")] = Path(settings.protocol)
+        files.update(_objects_files(protocol.objects, "object folder"))
+        data = str(run_data(spec, settings))
+        if data not in shipped_data:
+            # The folder's own name is kept: a run trained on another dataset is named by it.
+            shipped_data[data] = f"{SHIPPED_DATA}/{len(shipped_data)}/{Path(data).name}"
+            files[shipped_data[data]] = Path(data)
+            objects = str(read_manifest(Path(data))["options"]["objects"])
+            files.update(_objects_files(objects, f"the object folder of dataset {data},"))
+        remote = replace(
+            settings,
+            data=Path(shipped_data.get(str(Path(settings.data)), str(settings.data))),
+            runs=Path(SHIPPED_RUNS),
+            workers=1,
         )
-    return {objects: Path(objects)}
+        there = spec if spec.data is None else replace(spec, data=shipped_data[data])
+        folder = run_folder(spec, settings)
+        left = folder_archive(folder) if folder.is_dir() else None
+        jobs.append((there, remote, data_hash, left))
+    results = completed_map(
+        _no_setup,
+        (),
+        execute_shipped,
+        jobs,
+        executor,
+        files=files,
+        env_vars={OBJECTS_ENV: SHIPPED_OBJECTS},
+    )
+    return _in_order(todo, results)
+
+
+def _in_order(
+    todo: Sequence[tuple[RunSpec, ExperimentSettings, str]], results: Iterator[tuple[int, tuple]]
+) -> Iterator[dict]:
+    """Write each run's folder as it comes back; yield the rows in ``todo`` order."""
+    waiting: dict[int, dict] = {}
+    for index in range(len(todo)):
+        while index not in waiting:
+            done, (row, archive) = next(results)
+            spec, settings, data_hash = todo[done]
+            _put_run(run_folder(spec, settings), archive, run_key(spec, settings, data_hash))
+            waiting[done] = row
+        yield waiting.pop(index)
+
+
+def _put_run(folder: Path, archive: bytes, key: dict) -> None:
+    """Replace ``folder`` by a run folder that came back, its record keyed for this machine.
+
+    Unpacked beside the folder and renamed into place, so an interruption leaves either
+    what the folder held before or the whole returned run.
+    """
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    incoming = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+    try:
+        extract_archive(archive, incoming)
+        # The worker's key names its copies of the datasets; this machine's names its own.
+        record = json.loads((incoming / RESULT).read_text())
+        record["key"] = key
+        (incoming / RESULT).write_text(json.dumps(record, indent=2) + "\n")
+        if folder.is_dir():
+            previous = folder.with_name(f".{folder.name}.replaced")
+            shutil.rmtree(previous, ignore_errors=True)
+            folder.rename(previous)
+            incoming.rename(folder)
+            shutil.rmtree(previous)
+        else:
+            incoming.rename(folder)
+    finally:
+        shutil.rmtree(incoming, ignore_errors=True)
 
 
 def execute_shipped(job: tuple[RunSpec, ExperimentSettings, str, bytes | None]) -> tuple:
@@ -614,7 +695,7 @@ def execute_shipped(job: tuple[RunSpec, ExperimentSettings, str, bytes | None]) 
     """
     spec, settings, data_hash, left = job
     folder = run_folder(spec, settings)
-    if folder.is_dir():  # an earlier task of this actor, retried
+    if folder.is_dir():  # an earlier try of this task on this actor
         shutil.rmtree(folder)
     if left is not None:
         extract_archive(left, folder)
@@ -622,16 +703,15 @@ def execute_shipped(job: tuple[RunSpec, ExperimentSettings, str, bytes | None]) 
     return row, folder_archive(folder)
 
 
-def _rows(specs, cached, fresh, todo, progress) -> Iterator[dict]:
-    bar = tqdm(total=len(specs), unit="run", disable=None if progress else True)
-    bar.update(len(specs) - todo)
-    for spec in specs:
-        row = cached[spec]
+def _rows(plan, fresh, todo: int, progress: bool) -> Iterator[dict]:
+    bar = tqdm(total=len(plan), unit="run", disable=None if progress else True)
+    bar.update(len(plan) - todo)
+    for spec, settings, _, row in plan:
         if row is None:
-            bar.set_description(spec.name)
+            bar.set_description(f"{spec.name} s{settings.seed}")
             row = next(fresh)
             bar.update(1)
-        yield row
+        yield {**row, "folder": str(run_folder(spec, settings))}
     bar.close()
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from itertools import chain
 from pathlib import Path
 from statistics import mean
 
@@ -26,7 +25,7 @@ from graspbench.experiments.grid import (
     ExperimentSettings,
     RunSpec,
     RunStatus,
-    run_grid,
+    run_grids,
     run_status,
     write_rows,
 )
@@ -175,16 +174,12 @@ def run_table(
         inits: Repeat the runs (of each seed) with each initialisation, one block of rows
             each (default: the settings' initialisation only).
         executor: Where the runs train (None: ``settings.workers`` local processes; see
-            :func:`graspbench.experiments.grid.run_grid` for Ray).
+            :func:`graspbench.experiments.grid.run_grids` for Ray).
     """
     seeds = list(seeds) if seeds else [settings.seed]
     inits = list(inits) if inits else [settings.init]
-    grids = [
-        run_grid(specs, replace(settings, seed=seed, init=init), progress, executor)
-        for seed in seeds
-        for init in inits
-    ]
-    rows = write_rows(table, ROW_COLUMNS, chain.from_iterable(grids))
+    blocks = [replace(settings, seed=seed, init=init) for seed in seeds for init in inits]
+    rows = write_rows(table, ROW_COLUMNS, run_grids(specs, blocks, progress, executor))
     write_rows(summary_path(table), SUMMARY_COLUMNS, summary_rows(rows))
     write_command(table, command)
     return rows
@@ -249,13 +244,17 @@ def _k(row: dict) -> int:
     return int(row["labels_per_image"])
 
 
-def plot_labels(rows: Sequence[dict], out: Path) -> Path:
+def plot_labels(rows: Sequence[dict], out: Path) -> Path | None:
     """Draw offline Top-1 and simulated success against K for MLGSL and ImgMSE (PNG).
 
     Rows of the full training set give the lines; the small-dataset runs are open squares
     at their K. With several seeds the lines are the means and each seed is a dot; with one
-    seed, simulated success carries its Wilson 95 % interval.
+    seed, simulated success carries its Wilson 95 % interval. Rows of neither loss (a table
+    of ``--only`` other runs) draw nothing: None.
     """
+    rows = [r for r in rows if r["loss"] in PLOT_LOSSES]
+    if not rows:
+        return None
     import matplotlib
 
     matplotlib.use("Agg")
