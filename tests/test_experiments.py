@@ -481,3 +481,32 @@ def test_only_other_runs_of_labels_write_their_table_without_a_plot(
     assert done.returncode == 0, done.stderr
     assert [r["loss"] for r in _read(table)] == ["pixmse"]
     assert not table.with_suffix(".png").exists() and "plot written" not in done.stdout
+
+
+def test_the_size_experiment_trains_twins_and_evaluates_each_at_its_own_image_size(
+    tmp_path, small_dataset, run_cli
+):
+    import json
+
+    other = tmp_path / "size-48"
+    generate_dataset(replace(ISOLATED, image_size=48), other, workers=1, progress=False)
+    table = tmp_path / "size.csv"
+    common = [*_tiny_options(small_dataset, tmp_path, "ci"), "--table", table]
+    done = run_cli("experiment", "size", *common, "--size-data", other)
+    assert done.returncode == 0, done.stderr
+    rows = _read(table)
+    assert [r["run"] for r in rows] == [
+        "fcn-mlgsl-k2-all-sam_none",
+        "fcn-imgmse-k16-all-sam_none",
+        "fcn-mlgsl-k2-all-sam_none-data_size-48",
+        "fcn-imgmse-k16-all-sam_none-data_size-48",
+    ]
+    for row, size in zip(rows, (64, 64, 48, 48), strict=True):
+        config = json.loads((tmp_path / row["folder"] / "sim" / "config.json").read_text())
+        assert config["protocol"]["image_size"] == size
+    elsewhere = tmp_path / "elsewhere"
+    generate_dataset(replace(ISOLATED, image_size=48, seed=9), elsewhere, progress=False)
+    bad = run_cli("experiment", "size", *common, "--size-data", elsewhere)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "differ in seed" in bad.stderr
+    missing = run_cli("experiment", "size", *common)
+    assert missing.returncode == 2 and "--size-data" in missing.stderr

@@ -47,7 +47,7 @@ SETTINGS_FLAGS = {
     ),
     "init": Flag(
         choices=INITS,
-        help="labels, sam, clutter and the trained rows of planners: weight "
+        help="labels, sam, clutter, size and the trained rows of planners: weight "
         "initialisation of every run (rows say it; run folders unless pytorch, the "
         "default of the runs cached before He's); init uses each",
     ),
@@ -90,7 +90,7 @@ def _experiment(args: argparse.Namespace) -> int:
         "claims",
     ):
         raise ExperimentError(
-            "--status, --only and --executor are for labels, sam, clutter and init"
+            "--status, --only and --executor are for labels, sam, clutter, init and size"
         )
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
@@ -134,6 +134,14 @@ def _clutter_grid(args):
     if args.clutter_data is None:
         raise ExperimentError("experiment clutter needs --clutter-data DIR")
     return paper.clutter_grid(args.clutter_data)
+
+
+def _size_grid(args):
+    from graspbench.experiments import paper
+
+    if args.size_data is None:
+        raise ExperimentError("experiment size needs --size-data DIR")
+    return paper.size_grid(args.data, args.size_data)
 
 
 def _init_grid(args):
@@ -185,6 +193,7 @@ EXPERIMENTS = {
     "sam": _paper_experiment(_sam_grid, "SAM_TABLE"),
     "clutter": _paper_experiment(_clutter_grid, "CLUTTER_TABLE"),
     "init": _paper_experiment(_init_grid, "INIT_TABLE", every_init=True),
+    "size": _paper_experiment(_size_grid, "SIZE_TABLE"),
     "planners": _planners,
     "claims": _claims,
 }
@@ -207,7 +216,9 @@ def register(commands) -> None:
         help="labels: losses x labels per image (results/data_efficiency.csv and .png); "
         "sam: SAM placements (results/sam.csv); clutter: single-object vs clutter training "
         "data on the clutter protocol (results/clutter_ablation.csv); init: the plateau-bound "
-        "MLGSL runs and a control under each initialisation (results/init.csv); planners: "
+        "MLGSL runs and a control under each initialisation (results/init.csv); size: MLGSL "
+        "K = 2 and ImgMSE K = 16 at two image sizes, each evaluated at its own "
+        "(results/size.csv); planners: "
         "every planner on every protocol (results/planners.csv); claims: the paper's claims "
         "decided by written rules from those tables, pooled over their seeds "
         "(results/claims.csv and .md; trains nothing)",
@@ -248,14 +259,15 @@ def register(commands) -> None:
     experiment.add_argument(
         "--only",
         metavar="RUNS",
-        help="labels, sam, clutter, init: train and tabulate only these runs (comma-separated "
-        "names of the table's run column, e.g. fcn-mlgsl-k2-all-sam_none) into their own "
+        help="labels, sam, clutter, init, size: train and tabulate only these runs "
+        "(comma-separated names of the table's run column, e.g. fcn-mlgsl-k2-all-sam_none) "
+        "into their own "
         "--table; the full command later reuses them",
     )
     experiment.add_argument(
         "--status",
         action="store_true",
-        help="labels, sam, clutter, init: print how far each run of the table (every seed) "
+        help="labels, sam, clutter, init, size: print how far each run of the table (every seed) "
         "has got, as its folder says: done, training (epochs so far, best validation Top-1) "
         "or not started, with the CPU hours recorded (whether a done run's settings match is "
         "checked when the experiment runs); trains and writes nothing",
@@ -265,6 +277,12 @@ def register(commands) -> None:
         type=positive(1),
         default=SUBSET_IMAGES,
         help="labels: training images of the small-dataset runs (default: %(default)s)",
+    )
+    experiment.add_argument(
+        "--size-data",
+        type=Path,
+        help="size: the --data scenes drawn at another image size (graspbench dataset with the "
+        "same options and seed, another --image-size)",
     )
     experiment.add_argument(
         "--clutter-data",

@@ -81,6 +81,9 @@ class Claim:
 
 LABELS = Path("results/data_efficiency.csv")
 CLUTTER = Path("results/clutter_ablation.csv")
+SIZE = Path("results/size.csv")
+SIZE_DATA = "size-300"
+"""Folder name of ``experiment size``'s 300 px dataset, which names its runs."""
 CLAIMS_TABLE = Path("results/claims.csv")
 CLAIMS = (
     Claim(
@@ -102,6 +105,20 @@ CLAIMS = (
         LABELS,
         "fcn-mlgsl-k2-all-sam_none",
         "fcn-imgmse-k16-all-sam_none",
+        "not_worse",
+    ),
+    Claim(
+        "At 128 px, the 300 px runs' twins: MLGSL with 2 labels is not worse than ImgMSE with 16",
+        SIZE,
+        "fcn-mlgsl-k2-all-sam_none",
+        "fcn-imgmse-k16-all-sam_none",
+        "not_worse",
+    ),
+    Claim(
+        "At 300 px (the paper's size): MLGSL with 2 labels is not worse than ImgMSE with 16",
+        SIZE,
+        f"fcn-mlgsl-k2-all-sam_none-data_{SIZE_DATA}",
+        f"fcn-imgmse-k16-all-sam_none-data_{SIZE_DATA}",
         "not_worse",
     ),
     Claim(

@@ -323,7 +323,10 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         images=settings.physical_images,
         width_scale=scale,
     )
-    protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
+    # The network sees the protocol's images at the size it was trained on.
+    protocol = load_protocol(settings.protocol).with_overrides(
+        objects=settings.objects, image_size=int(meta["image_size"])
+    )
     summary_path = run_protocol(
         protocol,
         "learned",

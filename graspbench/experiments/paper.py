@@ -42,6 +42,7 @@ LABELS_TABLE = Path("results/data_efficiency.csv")
 SAM_TABLE = Path("results/sam.csv")
 CLUTTER_TABLE = Path("results/clutter_ablation.csv")
 INIT_TABLE = Path("results/init.csv")
+SIZE_TABLE = Path("results/size.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
 PLOT_LOSSES = ("mlgsl", "imgmse")
@@ -148,6 +149,38 @@ def status_markdown(statuses: Sequence[RunStatus]) -> str:
     lines.append("")
     lines.append(f"{len(statuses)} runs: {counts}; {hours:.2f} CPU hours recorded so far")
     return "\n".join(lines) + "\n"
+
+
+SIZE_OPTIONS_IGNORED = ("image_size",)
+"""What the two datasets of ``experiment size`` may differ in: only the image size."""
+
+
+def size_grid(data: Path, size_data: Path) -> list[RunSpec]:
+    """The runs of ``experiment size``: MLGSL K = 2 and ImgMSE K = 16 at two image sizes.
+
+    The paper trains at 300 px; the tables here at 128. Both runs are trained on ``data``
+    and on ``size_data``, the same scenes drawn at another image size (a dataset made with
+    the same options and seed but ``--image-size``), and each is evaluated on the protocol
+    at its own images' size, so that the two sizes' verdicts can be set side by side.
+
+    Raises:
+        ExperimentError: If the datasets differ in anything but the image size.
+    """
+    mine, other = read_manifest(data)["options"], read_manifest(size_data)["options"]
+    differ = sorted(
+        key
+        for key in set(mine) | set(other)
+        if key not in SIZE_OPTIONS_IGNORED and mine.get(key) != other.get(key)
+    )
+    if differ:
+        raise ExperimentError(
+            f"{data} and {size_data} must be the same scenes at two image sizes; they also "
+            f"differ in {', '.join(differ)}"
+        )
+    pairs = (("mlgsl", SAM_LABELS), ("imgmse", DENSE_LABELS))
+    return [RunSpec(loss, k) for loss, k in pairs] + [
+        RunSpec(loss, k, data=str(size_data)) for loss, k in pairs
+    ]
 
 
 def run_table(
