@@ -16,6 +16,7 @@ from graspbench.experiments.grid import (
     compute_hours,
     run_folder,
     run_grid,
+    run_key,
     train_args,
 )
 from graspbench.experiments.paper import (
@@ -496,8 +497,8 @@ def test_the_size_experiment_trains_twins_and_evaluates_each_at_its_own_image_si
     assert done.returncode == 0, done.stderr
     rows = _read(table)
     assert [r["run"] for r in rows] == [
-        "fcn-mlgsl-k2-all-sam_none",
-        "fcn-imgmse-k16-all-sam_none",
+        f"fcn-mlgsl-k2-all-sam_none-data_{small_dataset.name}",
+        f"fcn-imgmse-k16-all-sam_none-data_{small_dataset.name}",
         "fcn-mlgsl-k2-all-sam_none-data_size-48",
         "fcn-imgmse-k16-all-sam_none-data_size-48",
     ]
@@ -510,3 +511,68 @@ def test_the_size_experiment_trains_twins_and_evaluates_each_at_its_own_image_si
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "differ in seed" in bad.stderr
     missing = run_cli("experiment", "size", *common)
     assert missing.returncode == 2 and "--size-data" in missing.stderr
+    same = run_cli("experiment", "size", *common, "--size-data", small_dataset)
+    assert same.returncode == 2 and "the same image size" in same.stderr
+
+
+def test_a_training_state_of_another_dataset_is_refused_unless_overwritten(tmp_path, small_dataset):
+    from graspbench.learning.train import train
+
+    other = tmp_path / "other"
+    generate_dataset(replace(ISOLATED, seed=8), other, workers=1, progress=False)
+    settings = _settings(small_dataset, tmp_path / "runs", physical_images=0)
+    # A folder whose cut-off training used other images (another experiment's, say).
+    train(replace(train_args(SPECS[0], settings), data=other), progress=False)
+    log = run_folder(SPECS[0], settings) / "model.csv"
+    before = log.read_text()
+    with pytest.raises(ExperimentError, match="cannot continue"):
+        list(run_grid(SPECS[:1], settings, progress=False))
+    assert log.read_text() == before  # nothing deleted
+    list(run_grid(SPECS[:1], replace(settings, overwrite=True), progress=False))
+    assert (run_folder(SPECS[0], settings) / RESULT).is_file()
+    with pytest.raises(ExperimentError, match="same run twice"):
+        run_table(SPECS[:1], settings, tmp_path / "twice.csv", "x", progress=False, seeds=[0, 0])
+    assert not (tmp_path / "twice.csv.partial").exists()
+
+
+def test_runs_returned_out_of_order_are_written_at_once_and_yielded_in_order(
+    tmp_path, small_dataset
+):
+    import json
+    import stat
+
+    from graspbench.experiments.grid import _in_order
+    from graspbench.parallel import folder_archive
+
+    settings = _settings(small_dataset, tmp_path / "runs")
+    specs = [RunSpec("mlgsl", k) for k in (1, 2, 3)]
+    todo = [(spec, replace(settings, seed=0), "hash") for spec in specs]
+
+    def returned(k: int) -> bytes:
+        made = tmp_path / f"made{k}"
+        made.mkdir()
+        (made / RESULT).write_text(json.dumps({"key": {"worker": k}, "row": {"k": k}}))
+        (made / "model.csv").write_text(f"epochs of run {k}")
+        return folder_archive(made)
+
+    old = run_folder(specs[0], settings)  # what a cut-off run left here before
+    old.mkdir(parents=True)
+    (old / "stale.txt").write_text("before")
+
+    def results():  # the third run finishes first, then the first, then the second
+        for index in (2, 0, 1):
+            yield index, ({"k": index + 1}, returned(index + 1))
+
+    rows = _in_order(todo, results())
+    assert next(rows) == {"k": 1}
+    # Both runs that came back are on disk although the third row is not yet wanted.
+    assert run_folder(specs[2], settings).is_dir() and run_folder(specs[0], settings).is_dir()
+    assert [next(rows), next(rows)] == [{"k": 2}, {"k": 3}]
+    folder = run_folder(specs[0], settings)
+    assert not (folder / "stale.txt").exists() and (folder / "model.csv").read_text() == (
+        "epochs of run 1"
+    )
+    record = json.loads((folder / RESULT).read_text())
+    assert record["key"] == run_key(specs[0], settings, "hash")  # this machine's key
+    assert stat.S_IMODE(folder.stat().st_mode) & stat.S_IRGRP  # not mkdtemp's 0700
+    assert not [p for p in (tmp_path / "runs").iterdir() if p.name.startswith(".")]

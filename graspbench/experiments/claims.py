@@ -84,6 +84,8 @@ CLUTTER = Path("results/clutter_ablation.csv")
 SIZE = Path("results/size.csv")
 SIZE_DATA = "size-300"
 """Folder name of ``experiment size``'s 300 px dataset, which names its runs."""
+SIZE_DATA_128 = "size-128"
+"""Folder name of its 128 px twin."""
 CLAIMS_TABLE = Path("results/claims.csv")
 CLAIMS = (
     Claim(
@@ -110,8 +112,8 @@ CLAIMS = (
     Claim(
         "At 128 px, the 300 px runs' twins: MLGSL with 2 labels is not worse than ImgMSE with 16",
         SIZE,
-        "fcn-mlgsl-k2-all-sam_none",
-        "fcn-imgmse-k16-all-sam_none",
+        f"fcn-mlgsl-k2-all-sam_none-data_{SIZE_DATA_128}",
+        f"fcn-imgmse-k16-all-sam_none-data_{SIZE_DATA_128}",
         "not_worse",
     ),
     Claim(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -243,7 +244,21 @@ def run_key(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict
         "objects": settings.objects,
         # Only when set, so that the runs cached before the rule existed keep their key.
         **({"patience": settings.patience} if settings.patience is not None else {}),
+        **_evaluation_size(spec, settings),
     }
+
+
+def _evaluation_size(spec: RunSpec, settings: ExperimentSettings) -> dict:
+    """``{"sim_image_size": px}`` when a run's protocol runs at other than its own size.
+
+    A run is evaluated at its training images' size (see :func:`execute_run`); the key
+    says so only where that differs from the protocol file's, so that the keys of the
+    runs cached before the rule (all at the protocol's size) stay valid.
+    """
+    from graspbench.protocols.spec import load_protocol
+
+    size = int(read_manifest(run_data(spec, settings))["options"]["image_size"])
+    return {} if size == load_protocol(settings.protocol).image_size else {"sim_image_size": size}
 
 
 def choose_width_scale(
@@ -303,7 +318,12 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     (folder / RESULT).unlink(missing_ok=True)
     try:  # an interrupted run continues from its last finished epoch
         trained = train(args, progress=False, resume=True)
-    except ResumeError:  # its state was made with other settings: start it again
+    except ResumeError as exc:  # its state was made with other settings or data
+        if not settings.overwrite:
+            raise ExperimentError(
+                f"{folder} holds a training state this run cannot continue ({exc}); "
+                "use --overwrite to train it afresh, or another --runs folder"
+            ) from None
         shutil.rmtree(folder)
         trained = train(args, progress=False)
     trained_at = time.perf_counter()
@@ -553,6 +573,9 @@ def run_grids(
         raise ExperimentError("an experiment lists the same run twice")
     hashes: dict[str, str] = {}
     plan: list[tuple[RunSpec, ExperimentSettings, str, dict | None]] = []
+    folders = [run_folder(spec, each) for each in settings for spec in specs]
+    if len(set(folders)) != len(folders):
+        raise ExperimentError("an experiment lists the same run twice (a seed given twice?)")
     for each in settings:
         object_set(load_protocol(each.protocol).with_overrides(objects=each.objects).objects)
         for spec in specs:
@@ -569,17 +592,21 @@ def run_grids(
     return _rows(plan, fresh, len(todo), progress)
 
 
+FOLDER_MODE = 0o777
+"""A returned run folder's permissions before the umask, as ``mkdir`` makes them."""
 SHIPPED_DATA = "files/data"
 """Where a Ray job's datasets are put in its workers' working directory."""
 SHIPPED_RUNS = "files/runs"
 """The run folders' root in a Ray worker's working directory."""
+SHIPPED_PROTOCOLS = "files/protocols"
+"""Where a Ray job's protocol files are put in its workers' working directory."""
 
 
 def _shipped_path(path: str, what: str) -> str:
     """A path that a Ray job ships as it is: relative, inside the working directory.
 
-    Object folders and protocol files appear in a run's rows and tables as given, so they
-    travel under the same name for the rows to be those of a local run.
+    Object folders appear in a run's rows and tables as given, so they travel under the
+    same name for the rows to be those of a local run.
 
     Raises:
         ExperimentError: If the path is absolute, climbs out with ``..`` or is missing.
@@ -615,11 +642,17 @@ def _shipped_runs(
 
     files: dict[str, Path] = {}
     shipped_data: dict[str, str] = {}
+    shipped_protocols: dict[str, str] = {}
     jobs = []
     for spec, settings, data_hash in todo:
         protocol = load_protocol(settings.protocol).with_overrides(objects=settings.objects)
-        if Path(settings.protocol).suffix == ".toml":
-            files[_shipped_path(settings.protocol, "protocol")] = Path(settings.protocol)
+        remote_protocol = settings.protocol
+        if Path(settings.protocol).suffix == ".toml":  # rows name it by its name, not path
+            remote_protocol = shipped_protocols.setdefault(
+                settings.protocol,
+                f"{SHIPPED_PROTOCOLS}/{len(shipped_protocols)}/{Path(settings.protocol).name}",
+            )
+            files[remote_protocol] = Path(settings.protocol)
         files.update(_objects_files(protocol.objects, "object folder"))
         data = str(run_data(spec, settings))
         if data not in shipped_data:
@@ -632,6 +665,7 @@ def _shipped_runs(
             settings,
             data=Path(shipped_data.get(str(Path(settings.data)), str(settings.data))),
             runs=Path(SHIPPED_RUNS),
+            protocol=remote_protocol,
             workers=1,
         )
         there = spec if spec.data is None else replace(spec, data=shipped_data[data])
@@ -668,18 +702,22 @@ def _put_run(folder: Path, archive: bytes, key: dict) -> None:
     """Replace ``folder`` by a run folder that came back, its record keyed for this machine.
 
     Unpacked beside the folder and renamed into place, so an interruption leaves either
-    what the folder held before or the whole returned run.
+    what the folder held before or the whole returned run (a cut between the two renames
+    puts the old folder back).
     """
     folder.parent.mkdir(parents=True, exist_ok=True)
     incoming = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+    previous = folder.with_name(f".{folder.name}.replaced")
     try:
         extract_archive(archive, incoming)
         # The worker's key names its copies of the datasets; this machine's names its own.
         record = json.loads((incoming / RESULT).read_text())
         record["key"] = key
         (incoming / RESULT).write_text(json.dumps(record, indent=2) + "\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        incoming.chmod(FOLDER_MODE & ~umask)  # mkdtemp's folder is its owner's only
         if folder.is_dir():
-            previous = folder.with_name(f".{folder.name}.replaced")
             shutil.rmtree(previous, ignore_errors=True)
             folder.rename(previous)
             incoming.rename(folder)
@@ -687,6 +725,8 @@ def _put_run(folder: Path, archive: bytes, key: dict) -> None:
         else:
             incoming.rename(folder)
     finally:
+        if not folder.exists() and previous.is_dir():  # cut off between the two renames
+            previous.rename(folder)
         shutil.rmtree(incoming, ignore_errors=True)
 
 

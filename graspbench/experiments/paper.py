@@ -161,10 +161,11 @@ def size_grid(data: Path, size_data: Path) -> list[RunSpec]:
     The paper trains at 300 px; the tables here at 128. Both runs are trained on ``data``
     and on ``size_data``, the same scenes drawn at another image size (a dataset made with
     the same options and seed but ``--image-size``), and each is evaluated on the protocol
-    at its own images' size, so that the two sizes' verdicts can be set side by side.
+    at its own images' size, so that the two sizes' verdicts can be set side by side. Each
+    run names its dataset (``-data_<folder>``), so none shares a folder with ``labels``.
 
     Raises:
-        ExperimentError: If the datasets differ in anything but the image size.
+        ExperimentError: If the datasets differ in anything but the image size, or not in it.
     """
     mine, other = read_manifest(data)["options"], read_manifest(size_data)["options"]
     differ = sorted(
@@ -177,10 +178,11 @@ def size_grid(data: Path, size_data: Path) -> list[RunSpec]:
             f"{data} and {size_data} must be the same scenes at two image sizes; they also "
             f"differ in {', '.join(differ)}"
         )
+    if mine.get("image_size") == other.get("image_size"):
+        raise ExperimentError(f"{data} and {size_data} have the same image size")
+    # Both on their own dataset: run folders apart from those of labels on --data.
     pairs = (("mlgsl", SAM_LABELS), ("imgmse", DENSE_LABELS))
-    return [RunSpec(loss, k) for loss, k in pairs] + [
-        RunSpec(loss, k, data=str(size_data)) for loss, k in pairs
-    ]
+    return [RunSpec(loss, k, data=str(folder)) for folder in (data, size_data) for loss, k in pairs]
 
 
 def run_table(
