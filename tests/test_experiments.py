@@ -413,6 +413,10 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     done, training = statuses[0], statuses[2]
     row = _read(tmp_path / "one.csv")[0]
     assert done.epochs == int(row["epochs"]) and done.val_top1 == pytest.approx(float(row["top1"]))
+    assert done.sim == (int(row["sim_successes"]), int(row["sim_attempts"]))
+    assert statuses[2].sim is None and f"| {done.sim[0]}/{done.sim[1]} |" in status_markdown(
+        statuses
+    )
     log = _read(run_folder(SPECS[0], replace(settings, seed=1)) / "model.csv")
     assert training.epochs == len(log) and training.seconds == float(log[-1]["seconds"])
     assert training.best_epoch == max(int(r["epoch"]) for r in log if r["best"] == "1")

@@ -457,6 +457,7 @@ class RunStatus:
         val_top1: That epoch's validation Top-1, a fraction (None: none yet).
         seconds: Training seconds recorded so far (a finished run: the whole run's).
         folder: The run's folder.
+        sim: A finished run's protocol successes and attempts (None before).
     """
 
     run: str
@@ -468,6 +469,7 @@ class RunStatus:
     val_top1: float | None
     seconds: float
     folder: Path
+    sim: tuple[int, int] | None = None
 
 
 def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
@@ -480,12 +482,14 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
     result = folder / RESULT
     best: int | None
     top1: float | None
+    sim: tuple[int, int] | None = None
     if result.is_file():
         try:
             row = json.loads(result.read_text())["row"]
             state, epochs = RUN_STATES[0], int(row["epochs"])
             best, top1 = int(row["best_epoch"]), float(row["top1"])
             seconds = float(row.get("run_seconds") or row["train_seconds"])
+            sim = (int(row["sim_successes"]), int(row["sim_attempts"]))
         except (OSError, ValueError, KeyError, TypeError):
             raise ExperimentError(f"{result}: unreadable run record; delete its folder") from None
     else:
@@ -510,6 +514,7 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
         val_top1=top1,
         seconds=seconds,
         folder=folder,
+        sim=sim,
     )
 
 

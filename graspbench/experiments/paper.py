@@ -132,17 +132,22 @@ def grid_status(
 
 
 def status_markdown(statuses: Sequence[RunStatus]) -> str:
-    """The grid's progress as a Markdown table and a closing count of runs and CPU hours."""
+    """The grid's progress as a Markdown table and a closing count of runs and CPU hours.
+
+    "simulated" is a finished run's protocol successes over attempts (a clutter-type
+    protocol's successful attempts, not its removals).
+    """
     lines = [
-        "| run | seed | init | state | epochs | best epoch | val Top-1 | hours |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| run | seed | init | state | epochs | best epoch | val Top-1 | simulated | hours |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for status in statuses:
         top1 = "-" if status.val_top1 is None else f"{status.val_top1:.3f}"
         best = "-" if status.best_epoch is None else str(status.best_epoch)
+        sim = "-" if status.sim is None else f"{status.sim[0]}/{status.sim[1]}"
         lines.append(
             f"| {status.run} | {status.seed} | {status.init} | {status.state} | "
-            f"{status.epochs} | {best} | {top1} | {status.seconds / 3600:.2f} |"
+            f"{status.epochs} | {best} | {top1} | {sim} | {status.seconds / 3600:.2f} |"
         )
     counts = ", ".join(f"{sum(s.state == state for s in statuses)} {state}" for state in RUN_STATES)
     hours = sum(s.seconds for s in statuses) / 3600
