@@ -8,8 +8,12 @@ import pytest
 
 from graspbench.experiments.claims import (
     COLLAPSE_FRACTION,
+    MIN_SEEDS,
+    VERDICT_COLUMNS,
     Claim,
     ClaimError,
+    claims_markdown,
+    claims_table,
     decide,
     summary_rows,
 )
@@ -120,3 +124,35 @@ def test_missing_runs_leave_a_claim_undecided_and_unknown_rules_are_refused(tmp_
     assert verdict["verdict"] == "undecided" and "b is not in the table" in verdict["why"]
     with pytest.raises(ClaimError, match="unknown rule"):
         _claim("wins")
+
+
+def test_verdicts_on_fewer_seeds_than_the_rule_needs_are_provisional(tmp_path):
+    same = [[1, 0] * 20] * MIN_SEEDS
+    rows = _rows(tmp_path / "m", "a", [0.80, 0.82, 0.81], same)
+    rows += _rows(tmp_path / "m", "b", [0.82, 0.83, 0.80], same)
+    final = decide(_claim("matches"), rows)
+    assert (final["verdict"], final["seeds"], final["provisional"]) == ("reproduced", 3, "no")
+    one_seed = [r for r in rows if r["seed"] == "0"]
+    early = decide(_claim("matches"), one_seed)
+    assert (early["verdict"], early["seeds"], early["provisional"]) == ("reproduced", 1, "yes")
+    # Seeds count only where both runs have them: B's third seed is missing.
+    assert decide(_claim("collapses"), rows[:-1])["provisional"] == "yes"
+    assert decide(_claim("matches"), rows[:3])["provisional"] == ""  # undecided
+    assert set(final) == set(VERDICT_COLUMNS)
+    text = claims_markdown([final, early])
+    assert f"reproduced, provisional: 1 of {MIN_SEEDS} seeds" in text
+    assert text.count("provisional") == 1
+
+
+def test_a_claim_is_read_from_the_table_given_in_place_of_its_own(tmp_path):
+    rows = _rows(tmp_path / "m", "a", [0.2], [[1, 0]]) + _rows(tmp_path / "m", "b", [0.8], [[1, 1]])
+    subset = tmp_path / "subset.csv"
+    with open(subset, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    claim = Claim("hand-made", tmp_path / "whole.csv", "a", "b", "collapses")
+    (own,) = claims_table([claim], runs=tmp_path)
+    assert own["verdict"] == "undecided" and own["table"] == str(tmp_path / "whole.csv")
+    (read,) = claims_table([claim], runs=tmp_path, tables={tmp_path / "whole.csv": subset})
+    assert (read["verdict"], read["table"]) == ("reproduced", str(subset))

@@ -438,6 +438,9 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
     claims = run_cli("experiment", "claims", "--status")
     assert claims.returncode == 2 and "--status, --only and --executor" in claims.stderr
+    absent = run_cli("experiment", "claims", "--labels-table", tmp_path / "absent.csv")
+    assert absent.returncode == 2 and absent.stderr.count("\n") == 1
+    assert "--labels-table" in absent.stderr and not (tmp_path / "results").exists()
     only = run_cli(
         "experiment",
         "sam",

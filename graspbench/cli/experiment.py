@@ -180,7 +180,14 @@ def _claims(args, settings, seeds, command) -> tuple[list[dict], Path]:
     from graspbench.experiments.grid import write_rows
 
     table = args.table or claims.CLAIMS_TABLE
-    verdicts = write_rows(table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs))
+    tables = {}
+    if args.labels_table is not None:
+        if not args.labels_table.is_file():
+            raise ExperimentError(f"--labels-table {args.labels_table} is not a file")
+        tables[claims.LABELS] = args.labels_table
+    verdicts = write_rows(
+        table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs, tables=tables)
+    )
     markdown = claims.claims_markdown(verdicts)
     Path(table).with_suffix(".md").write_text(markdown)
     print(markdown, end="")
@@ -288,6 +295,13 @@ def register(commands) -> None:
         "--clutter-data",
         type=Path,
         help="clutter: the collision-free clutter dataset (graspbench dataset --scenes clutter)",
+    )
+    experiment.add_argument(
+        "--labels-table",
+        type=Path,
+        help="claims: read the labels claims from this table instead of "
+        "results/data_efficiency.csv (e.g. the --only table of the runs they name, while the "
+        "whole grid is unfinished)",
     )
     experiment.add_argument(
         "--planners",

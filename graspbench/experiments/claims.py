@@ -12,7 +12,9 @@ simulated outcomes paired unit by unit within each seed and pooled over the seed
 - ``better`` (A beats B): A is significantly better, paired, at 5 %.
 
 A claim whose runs are missing from the table, or whose runs' simulated tables are not in
-the run folders, is ``undecided``, with the reason. No judgement by hand: the table of
+the run folders, is ``undecided``, with the reason. A verdict drawn from fewer than
+MIN_SEEDS seeds common to both runs is marked provisional: the rule was applied, but to
+less evidence than the claims need. No judgement by hand: the table of
 verdicts is :func:`decide` applied to the experiment tables.
 """
 
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import csv
 import statistics
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +34,8 @@ MATCH_TOP1 = 0.03
 """Largest difference of mean Top-1 (fraction) for ``matches``."""
 COLLAPSE_FRACTION = 0.5
 """``collapses``: A's mean Top-1 is below this share of B's."""
+MIN_SEEDS = 3
+"""Seeds of both runs a verdict needs to be final; fewer make it provisional."""
 RULES = ("matches", "not_worse", "collapses", "better")
 SUMMARY_METRICS = ("top1", "top5", "physical_top1", "sim_success_rate", "sim_removal_rate")
 """Columns summarised over seeds: mean and sample standard deviation."""
@@ -48,6 +52,7 @@ VERDICT_COLUMNS = (
     "b_top1",
     "paired",
     "verdict",
+    "provisional",
     "why",
 )
 
@@ -197,6 +202,13 @@ def _top1(rows: list[dict]) -> tuple[float, float | None]:
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else None
 
 
+def _marked(verdict: dict) -> dict:
+    """The verdict with its ``provisional`` mark (see :func:`decide`)."""
+    if verdict["verdict"] == "undecided":
+        return {**verdict, "provisional": ""}
+    return {**verdict, "provisional": "yes" if int(verdict["seeds"]) < MIN_SEEDS else "no"}
+
+
 def _spread(mean: float, sd: float | None) -> str:
     return f"{mean:.3f}" + (f" +- {sd:.3f}" if sd is not None else "")
 
@@ -204,11 +216,18 @@ def _spread(mean: float, sd: float | None) -> str:
 def decide(claim: Claim, rows: Sequence[dict], runs: Path = Path("results/runs")) -> dict:
     """The claim's verdict row from its table's rows (see the module for the rules).
 
+    ``provisional`` is "yes" where the verdict rests on fewer than MIN_SEEDS seeds of both
+    runs, "no" where it rests on enough, and empty for an undecided claim.
+
     Args:
         claim: The claim.
         rows: Its table's rows (every seed).
         runs: Folder of the experiment's run folders (their simulated tables).
     """
+    return _marked(_decide(claim, rows, runs))
+
+
+def _decide(claim: Claim, rows: Sequence[dict], runs: Path) -> dict:
     from graspbench.protocols.compare import ALPHA, ReportError, pooled_comparison
 
     a = [r for r in rows if r["run"] == claim.a]
@@ -278,9 +297,31 @@ def decide(claim: Claim, rows: Sequence[dict], runs: Path = Path("results/runs")
     return {**verdict, "verdict": "reproduced" if held else "not reproduced", "why": why}
 
 
-def claims_table(claims: Sequence[Claim] = CLAIMS, runs: Path = Path("results/runs")) -> list[dict]:
-    """Every claim's verdict row, each from its own table."""
-    return [decide(claim, read_table(claim.table), runs) for claim in claims]
+def claims_table(
+    claims: Sequence[Claim] = CLAIMS,
+    runs: Path = Path("results/runs"),
+    tables: Mapping[Path, Path] | None = None,
+) -> list[dict]:
+    """Every claim's verdict row, each from its own table.
+
+    Args:
+        claims: The claims.
+        runs: Folder of the experiments' run folders.
+        tables: Tables read in place of a claim's own (for example the ``--only`` table of
+            the runs the K claims need, while the whole labels grid is unfinished); the
+            verdict row names the table it was read from.
+    """
+    tables = dict(tables or {})
+    verdicts = []
+    for claim in claims:
+        table = tables.get(Path(claim.table), Path(claim.table))
+        verdicts.append({**decide(claim, read_table(table), runs), "table": str(table)})
+    return verdicts
+
+
+def _verdict_text(v: dict) -> str:
+    seeds = f", provisional: {v['seeds']} of {MIN_SEEDS} seeds" if v["provisional"] == "yes" else ""
+    return f"{v['verdict']}{seeds} ({v['why']})"
 
 
 def claims_markdown(verdicts: Sequence[dict]) -> str:
@@ -292,6 +333,6 @@ def claims_markdown(verdicts: Sequence[dict]) -> str:
     for v in verdicts:
         lines.append(
             f"| {v['claim']} | {v['rule']} | {v['seeds']} | {v['a_top1']} | {v['b_top1']} "
-            f"| {v['paired'] or '-'} | {v['verdict']} ({v['why']}) |"
+            f"| {v['paired'] or '-'} | {_verdict_text(v)} |"
         )
     return "\n".join(lines) + "\n"
