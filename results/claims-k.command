@@ -1,0 +1,1 @@
+graspbench experiment claims --labels-table results/k-claims.csv --table results/claims-k.csv
