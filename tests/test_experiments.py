@@ -438,9 +438,14 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
     claims = run_cli("experiment", "claims", "--status")
     assert claims.returncode == 2 and "--status, --only and --executor" in claims.stderr
-    absent = run_cli("experiment", "claims", "--labels-table", tmp_path / "absent.csv")
-    assert absent.returncode == 2 and absent.stderr.count("\n") == 1
-    assert "--labels-table" in absent.stderr and not (tmp_path / "results").exists()
+    verdicts, other = tmp_path / "verdicts.csv", tmp_path / "other.csv"
+    other.write_text("trial,success\n0,1\n")
+    for table, says in ((tmp_path / "absent.csv", "is not a file"), (other, "no run, seed, top1")):
+        bad = run_cli("experiment", "claims", "--labels-table", table, "--table", verdicts)
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and says in bad.stderr
+        assert not verdicts.exists()
+    elsewhere = run_cli("experiment", "sam", *options, "--labels-table", verdicts)
+    assert elsewhere.returncode == 2 and "is for experiment claims" in elsewhere.stderr
     only = run_cli(
         "experiment",
         "sam",

@@ -92,6 +92,8 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ExperimentError(
             "--status, --only and --executor are for labels, sam, clutter, init and size"
         )
+    if args.labels_table is not None and args.name != "claims":
+        raise ExperimentError("--labels-table is for experiment claims")
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
     command = "graspbench " + " ".join(args.argv)

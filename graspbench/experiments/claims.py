@@ -36,6 +36,8 @@ COLLAPSE_FRACTION = 0.5
 """``collapses``: A's mean Top-1 is below this share of B's."""
 MIN_SEEDS = 3
 """Seeds of both runs a verdict needs to be final; fewer make it provisional."""
+TABLE_COLUMNS = ("run", "seed", "top1")
+"""Columns of an experiment table that every rule reads."""
 RULES = ("matches", "not_worse", "collapses", "better")
 SUMMARY_METRICS = ("top1", "top5", "physical_top1", "sim_success_rate", "sim_removal_rate")
 """Columns summarised over seeds: mean and sample standard deviation."""
@@ -58,7 +60,7 @@ VERDICT_COLUMNS = (
 
 
 class ClaimError(GraspbenchError, ValueError):
-    """A claim that names an unknown rule."""
+    """A claim that names an unknown rule, or a table the claims cannot read."""
 
 
 @dataclass(frozen=True)
@@ -304,6 +306,9 @@ def claims_table(
 ) -> list[dict]:
     """Every claim's verdict row, each from its own table.
 
+    Raises:
+        ClaimError: If a table lacks a column of TABLE_COLUMNS.
+
     Args:
         claims: The claims.
         runs: Folder of the experiments' run folders.
@@ -315,7 +320,13 @@ def claims_table(
     verdicts = []
     for claim in claims:
         table = tables.get(Path(claim.table), Path(claim.table))
-        verdicts.append({**decide(claim, read_table(table), runs), "table": str(table)})
+        rows = read_table(table)
+        missing = [column for column in TABLE_COLUMNS if rows and column not in rows[0]]
+        if missing:
+            raise ClaimError(
+                f"{table} is not an experiment table: it has no {', '.join(missing)} column"
+            )
+        verdicts.append({**decide(claim, rows, runs), "table": str(table)})
     return verdicts
 
 
