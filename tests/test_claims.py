@@ -156,3 +156,34 @@ def test_a_claim_is_read_from_the_table_given_in_place_of_its_own(tmp_path):
     assert own["verdict"] == "undecided" and own["table"] == str(tmp_path / "whole.csv")
     (read,) = claims_table([claim], runs=tmp_path, tables={tmp_path / "whole.csv": subset})
     assert (read["verdict"], read["table"]) == ("reproduced", str(subset))
+
+
+def _record(folder, epochs, best_epoch, cap, patience):
+    """A finished run's result.json: trained ``epochs``, best at ``best_epoch``."""
+    record = {
+        "key": {"epochs": cap, "patience": patience},
+        "row": {"epochs": epochs, "best_epoch": best_epoch},
+    }
+    (folder / "result.json").write_text(json.dumps(record))
+
+
+def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
+    same = [[1, 0] * 20] * 2
+    rows = _rows(tmp_path, "a", [0.80, 0.81], same) + _rows(tmp_path, "b", [0.81, 0.80], same)
+    folders = {(r["run"], r["seed"]): r["folder"] for r in rows}
+    for (run, seed), folder in folders.items():
+        # B's seed 1 reached the cap of 50 at its best epoch; every other run ran out of
+        # patience (A seed 1 at the cap too, but 10 epochs after its best).
+        best = 48 if (run, seed) == ("b", "1") else 40
+        _record(tmp_path / folder, 50 if seed == "1" else best + 10, best, 50, 10)
+    verdict = decide(_claim("matches"), rows, runs=tmp_path)
+    assert verdict["verdict"] == "reproduced" and verdict["capped"] == "B seed 1"
+    assert "stopped by the epoch cap: B seed 1)" in claims_markdown([verdict])
+    # Without a patience rule every run stops by the cap; without records, none is named.
+    for (_, _), folder in folders.items():
+        _record(tmp_path / folder, 3, 3, 3, None)
+    assert decide(_claim("matches"), rows)["capped"] == "A seed 0, A seed 1, B seed 0, B seed 1"
+    for folder in folders.values():
+        (tmp_path / folder / "result.json").unlink()
+    assert decide(_claim("matches"), rows)["capped"] == ""
+    assert decide(_claim("matches"), rows[:2])["capped"] == ""  # undecided

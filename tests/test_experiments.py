@@ -14,6 +14,7 @@ from graspbench.experiments.grid import (
     ExperimentSettings,
     RunSpec,
     compute_hours,
+    folder_stopped_by,
     run_folder,
     run_grid,
     run_key,
@@ -366,6 +367,39 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
     ]
 
 
+def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_path, small_dataset):
+    import json
+
+    def run(runs, epochs, patience):
+        settings = _settings(small_dataset, tmp_path / runs, epochs=epochs, patience=patience)
+        return next(run_grid(SPECS[:1], settings, progress=False)), run_folder(SPECS[0], settings)
+
+    # Patience 1 stops the tiny run at epoch 2 (its best is epoch 1): a cap of 4 changes
+    # nothing, so the run is the lower cap's, copied and not trained again.
+    _, stopped = run("runs", 2, 1)
+    assert folder_stopped_by(stopped) == "patience"
+    row, folder = run("runs", 4, 1)
+    record = json.loads((folder / RESULT).read_text())
+    assert record["continued_from"] == stopped.name and record["key"]["epochs"] == 4
+    assert (folder / "model.pt").read_bytes() == (stopped / "model.pt").read_bytes()
+    assert _read(folder / "model.csv") == _read(stopped / "model.csv")  # seconds too
+    fresh, _ = run("fresh", 4, 1)
+    assert _without_timing([row]) == _without_timing([fresh])
+    # Patience 2 does not fire by epoch 2: the cap stopped it, and under a cap of 4 it
+    # trains on from epoch 3, to the rows and log of a run trained under 4 from the start.
+    _, capped = run("runs", 2, 2)
+    assert folder_stopped_by(capped) == "cap"
+    row, folder = run("runs", 4, 2)
+    fresh, fresh_folder = run("fresh", 4, 2)
+    log = _read(folder / "model.csv")
+    assert log[:2] == _read(capped / "model.csv") and len(log) == int(row["epochs"]) > 2
+    assert _without_timing([row]) == _without_timing([fresh])
+    assert [{k: v for k, v in r.items() if k != "seconds"} for r in log] == [
+        {k: v for k, v in r.items() if k != "seconds"} for r in _read(fresh_folder / "model.csv")
+    ]
+    assert "continued_from" not in json.loads((folder / RESULT).read_text())
+
+
 def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_rule_off(
     tmp_path, small_dataset, run_cli
 ):
@@ -373,9 +407,9 @@ def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_ru
 
     parser = build_parser()
     args = parser.parse_args(["experiment", "labels", "--data", str(small_dataset)])
-    assert (args.epochs, args.patience, args.seeds, args.init) == (50, 10, "0,1,2", "kaiming")
+    assert (args.epochs, args.patience, args.seeds, args.init) == (100, 10, "0,1,2", "kaiming")
     settings = ExperimentSettings(data=small_dataset)
-    assert "-e50p10-s0-" in run_folder(SPECS[0], settings).name
+    assert "-e100p10-s0-" in run_folder(SPECS[0], settings).name
     off = parser.parse_args(["experiment", "labels", "--patience", "0", "--epochs", "3"])
     assert off.patience is None
     old_budget = ExperimentSettings(
@@ -414,6 +448,8 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     row = _read(tmp_path / "one.csv")[0]
     assert done.epochs == int(row["epochs"]) and done.val_top1 == pytest.approx(float(row["top1"]))
     assert done.sim == (int(row["sim_successes"]), int(row["sim_attempts"]))
+    # Two epochs, no patience rule met in two: the cap stopped it; a cut-off run has no reason.
+    assert (done.stopped, statuses[2].stopped) == ("cap", None)
     assert statuses[2].sim is None and f"| {done.sim[0]}/{done.sim[1]} |" in status_markdown(
         statuses
     )
@@ -423,7 +459,9 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     assert (
         status_markdown(statuses)
         .splitlines()[-1]
-        .startswith("4 runs: 1 done, 1 training, 2 not started; ")
+        .startswith(
+            "4 runs: 1 done, 1 training, 2 not started; 1 of the done stopped by the epoch cap; "
+        )
     )
 
     options = _tiny_options(small_dataset, tmp_path, "ci")

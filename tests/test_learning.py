@@ -10,7 +10,13 @@ import pytest
 import torch
 
 from graspbench.learning.checkpoint import forward_maps, load_checkpoint, save_checkpoint
-from graspbench.learning.config import CheckpointError, TrainArgs, TrainingError, state_path
+from graspbench.learning.config import (
+    CheckpointError,
+    TrainArgs,
+    TrainingError,
+    state_path,
+    stopped_by,
+)
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import (
@@ -464,6 +470,12 @@ def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path,
     ]
     with pytest.raises(TrainingError, match="patience must be at least 1"):
         TrainArgs(data=".", out="x.pt", patience=0)
+    assert stopped.meta["epochs_run"] - saved["epochs_run"] == patience
+    assert stopped_by(expected, saved["epochs_run"], settings["epochs"], patience) == "patience"
+    assert stopped_by(8, 8, settings["epochs"], patience) == "cap"  # still improving at the cap
+    assert stopped_by(8, 6, settings["epochs"], patience) == "patience"  # both: patience
+    assert stopped_by(5, 4, settings["epochs"], patience) is None
+    assert stopped_by(8, 8, settings["epochs"], None) == "cap"
 
 
 def _log_without_seconds(path):

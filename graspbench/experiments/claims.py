@@ -14,7 +14,9 @@ simulated outcomes paired unit by unit within each seed and pooled over the seed
 A claim whose runs are missing from the table, or whose runs' simulated tables are not in
 the run folders, is ``undecided``, with the reason. A verdict drawn from fewer than
 MIN_SEEDS seeds common to both runs is marked provisional: the rule was applied, but to
-less evidence than the claims need. No judgement by hand: the table of
+less evidence than the claims need. A verdict whose runs, at some seed, stopped at their
+epoch cap rather than by patience names them (``capped``): those runs had not converged
+by the design's own rule. No judgement by hand: the table of
 verdicts is :func:`decide` applied to the experiment tables.
 """
 
@@ -27,8 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from graspbench.errors import GraspbenchError
-from graspbench.experiments.grid import SIM_FOLDER
-from graspbench.learning.config import LEGACY_INIT
+from graspbench.experiments.grid import SIM_FOLDER, folder_stopped_by
+from graspbench.learning.config import LEGACY_INIT, STOP_REASONS
 
 MATCH_TOP1 = 0.03
 """Largest difference of mean Top-1 (fraction) for ``matches``."""
@@ -55,6 +57,7 @@ VERDICT_COLUMNS = (
     "paired",
     "verdict",
     "provisional",
+    "capped",
     "why",
 )
 
@@ -204,11 +207,28 @@ def _top1(rows: list[dict]) -> tuple[float, float | None]:
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else None
 
 
-def _marked(verdict: dict) -> dict:
-    """The verdict with its ``provisional`` mark (see :func:`decide`)."""
+def _capped(claim: Claim, rows: Sequence[dict], runs: Path) -> str:
+    """Which of the claim's runs, at the seeds both have, stopped by their epoch cap."""
+    seeds = {r["seed"] for r in rows if r["run"] == claim.a} & {
+        r["seed"] for r in rows if r["run"] == claim.b
+    }
+    capped = []
+    for letter, run in (("A", claim.a), ("B", claim.b)):
+        for row in sorted(rows, key=lambda r: int(r["seed"])):
+            if row["run"] != run or row["seed"] not in seeds:
+                continue
+            sim = sim_folder(row, runs)
+            if sim is not None and folder_stopped_by(sim.parent) == STOP_REASONS[1]:
+                capped.append(f"{letter} seed {row['seed']}")
+    return ", ".join(capped)
+
+
+def _marked(verdict: dict, capped: str) -> dict:
+    """The verdict with its ``provisional`` and ``capped`` marks (see :func:`decide`)."""
     if verdict["verdict"] == "undecided":
-        return {**verdict, "provisional": ""}
-    return {**verdict, "provisional": "yes" if int(verdict["seeds"]) < MIN_SEEDS else "no"}
+        return {**verdict, "provisional": "", "capped": ""}
+    provisional = "yes" if int(verdict["seeds"]) < MIN_SEEDS else "no"
+    return {**verdict, "provisional": provisional, "capped": capped}
 
 
 def _spread(mean: float, sd: float | None) -> str:
@@ -219,14 +239,16 @@ def decide(claim: Claim, rows: Sequence[dict], runs: Path = Path("results/runs")
     """The claim's verdict row from its table's rows (see the module for the rules).
 
     ``provisional`` is "yes" where the verdict rests on fewer than MIN_SEEDS seeds of both
-    runs, "no" where it rests on enough, and empty for an undecided claim.
+    runs, "no" where it rests on enough, and empty for an undecided claim. ``capped``
+    lists the runs (A or B, and the seed) that stopped at their epoch cap, not by patience;
+    empty where none did, where the run folders are not found, and for an undecided claim.
 
     Args:
         claim: The claim.
         rows: Its table's rows (every seed).
         runs: Folder of the experiment's run folders (their simulated tables).
     """
-    return _marked(_decide(claim, rows, runs))
+    return _marked(_decide(claim, rows, runs), _capped(claim, rows, runs))
 
 
 def _decide(claim: Claim, rows: Sequence[dict], runs: Path) -> dict:
@@ -332,7 +354,8 @@ def claims_table(
 
 def _verdict_text(v: dict) -> str:
     seeds = f", provisional: {v['seeds']} of {MIN_SEEDS} seeds" if v["provisional"] == "yes" else ""
-    return f"{v['verdict']}{seeds} ({v['why']})"
+    capped = f"; stopped by the epoch cap: {v['capped']}" if v.get("capped") else ""
+    return f"{v['verdict']}{seeds} ({v['why']}{capped})"
 
 
 def claims_markdown(verdicts: Sequence[dict]) -> str:

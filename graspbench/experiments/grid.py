@@ -34,9 +34,11 @@ from graspbench.learning.config import (
     LEGACY_INIT,
     LOSSES,
     SAM_PLACEMENTS,
+    STOP_REASONS,
     TrainArgs,
     log_path,
     state_path,
+    stopped_by,
 )
 from graspbench.outputs import replaced_on_success, write_text_atomically
 from graspbench.parallel import (
@@ -56,8 +58,9 @@ SIM_FOLDER = "sim"
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`)."""
-DEFAULT_EPOCHS = 50
-"""Epoch cap of every run: the paper's 50."""
+DEFAULT_EPOCHS = 100
+"""Epoch cap of every run: twice the paper's 50, so that the patience rule, not the cap,
+ends a run (``results/README.md`` says which runs the paper's cap stopped)."""
 DEFAULT_PATIENCE = 10
 """Epochs without a better validation Top-1 after which a run stops (as the recipe of the
 candidate checkpoints, ``models/candidates/``)."""
@@ -164,8 +167,9 @@ class ExperimentSettings:
     Attributes:
         data: Dataset folder (training and validation images).
         runs: Folder of the cached training runs, shared by the experiment tables.
-        epochs: Epoch cap of every run (the paper's 50); with ``patience`` a run usually
-            stops before it.
+        epochs: Epoch cap of every run (twice the paper's 50); with ``patience`` a run
+            usually stops before it. Under a higher cap a run continues from its folder under a
+            lower one (and is that run if patience had stopped it).
         seed: Seeds every run's training, label choice and physical draws.
         workers: Runs trained at the same time, one process and one torch thread each.
         physical_images: Validation images with 100 executed uniform grasps each, for
@@ -401,6 +405,63 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     return row
 
 
+CONTINUED_FILES = (CHECKPOINT, log_path(Path(CHECKPOINT)).name, state_path(Path(CHECKPOINT)).name)
+"""What a run continued from the same run under a lower cap takes from its folder."""
+
+
+def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> Path | None:
+    """Start a run that has no folder yet from the same run under a lower epoch cap.
+
+    The run under the highest lower cap whose folder holds a training state is used: a
+    run under cap C and one under a lower cap are the same run up to the lower one's last
+    epoch (training resumes exactly, ``learning.train``), so what it trained is not
+    trained again. If it had stopped by patience before its cap, its outcome is this
+    run's: its folder is copied whole and its ``result.json`` given this run's key (and
+    ``continued_from``). Otherwise (it reached its cap, or was cut off) its checkpoint,
+    epoch log and training state are copied, and this run trains on from there. A
+    finished run made with other settings is not used.
+
+    Returns:
+        The folder continued from, None if none (or this run's folder already exists).
+    """
+    folder = run_folder(spec, settings)
+    if folder.exists():
+        return None
+    for cap in range(settings.epochs - 1, 0, -1):
+        lower = replace(settings, epochs=cap)
+        source = run_folder(spec, lower)
+        if not state_path(source / CHECKPOINT).is_file():
+            continue
+        record = None
+        if (source / RESULT).is_file():
+            try:
+                record = json.loads((source / RESULT).read_text())
+                stopped = record_stopped_by(record)
+                same = _same_run(record["key"], run_key(spec, lower, data_hash))
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            if not same:
+                continue
+        partial = folder.with_name(folder.name + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        if record is not None and stopped == STOP_REASONS[0]:
+            shutil.copytree(source, partial)
+            record = {
+                **record,
+                "key": run_key(spec, settings, data_hash),
+                "continued_from": source.name,
+            }
+            write_text_atomically(partial / RESULT, json.dumps(record, indent=2) + "\n")
+        else:
+            partial.mkdir(parents=True)
+            for name in CONTINUED_FILES:
+                if (source / name).is_file():
+                    shutil.copy2(source / name, partial / name)
+        partial.rename(folder)
+        return source
+    return None
+
+
 def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
     """The row of a finished run with the same key, None if it must be (re)trained."""
     path = run_folder(spec, settings) / RESULT
@@ -438,6 +499,30 @@ def _same_run(saved: dict, wanted: dict) -> bool:
     return without_path(saved) == without_path(wanted)
 
 
+def record_stopped_by(record: dict) -> str | None:
+    """Why a finished run stopped (a ``STOP_REASONS`` entry), from its ``result.json``.
+
+    Raises:
+        KeyError, TypeError, ValueError: If the record lacks its epochs or best epoch.
+    """
+    key, row = record["key"], record["row"]
+    patience = key.get("patience")
+    return stopped_by(
+        int(row["epochs"]),
+        int(row["best_epoch"]),
+        int(key["epochs"]),
+        None if patience is None else int(patience),
+    )
+
+
+def folder_stopped_by(folder: Path) -> str | None:
+    """Why the finished run in ``folder`` stopped (None: no readable ``result.json``)."""
+    try:
+        return record_stopped_by(json.loads((Path(folder) / RESULT).read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 RUN_STATES = ("done", "training", "not started")
 """What :func:`run_status` says of a run: finished (its ``result.json``), cut off with a
 saved training state or epoch log (it resumes from there), or never begun."""
@@ -458,6 +543,7 @@ class RunStatus:
         seconds: Training seconds recorded so far (a finished run: the whole run's).
         folder: The run's folder.
         sim: A finished run's protocol successes and attempts (None before).
+        stopped: Why a finished run stopped, a ``STOP_REASONS`` entry (None before).
     """
 
     run: str
@@ -470,6 +556,7 @@ class RunStatus:
     seconds: float
     folder: Path
     sim: tuple[int, int] | None = None
+    stopped: str | None = None
 
 
 def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
@@ -483,9 +570,12 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
     best: int | None
     top1: float | None
     sim: tuple[int, int] | None = None
+    stopped: str | None = None
     if result.is_file():
         try:
-            row = json.loads(result.read_text())["row"]
+            record = json.loads(result.read_text())
+            row = record["row"]
+            stopped = record_stopped_by(record)
             state, epochs = RUN_STATES[0], int(row["epochs"])
             best, top1 = int(row["best_epoch"]), float(row["top1"])
             seconds = float(row.get("run_seconds") or row["train_seconds"])
@@ -515,6 +605,7 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
         seconds=seconds,
         folder=folder,
         sim=sim,
+        stopped=stopped,
     )
 
 
@@ -587,6 +678,7 @@ def run_grids(
             data = str(run_data(spec, each))
             if data not in hashes:
                 hashes[data] = manifest_hash(read_manifest(Path(data)))
+            continue_lower_cap(spec, each, hashes[data])
             plan.append((spec, each, hashes[data], _cached_row(spec, each, hashes[data])))
     todo = [(spec, each, data_hash) for spec, each, data_hash, row in plan if row is None]
     if executor is not None and executor.kind == "ray":

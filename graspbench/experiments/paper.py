@@ -29,7 +29,7 @@ from graspbench.experiments.grid import (
     run_status,
     write_rows,
 )
-from graspbench.learning.config import SAM_PLACEMENTS
+from graspbench.learning.config import SAM_PLACEMENTS, STOP_REASONS
 from graspbench.parallel import Executor
 
 LABEL_COUNTS = (2, 4, 16)
@@ -135,11 +135,14 @@ def status_markdown(statuses: Sequence[RunStatus]) -> str:
     """The grid's progress as a Markdown table and a closing count of runs and CPU hours.
 
     "simulated" is a finished run's protocol successes over attempts (a clutter-type
-    protocol's successful attempts, not its removals).
+    protocol's successful attempts, not its removals). "stopped by" is "patience" for a
+    finished run whose validation Top-1 had stopped improving, "cap" for one that reached
+    its epoch cap first.
     """
     lines = [
-        "| run | seed | init | state | epochs | best epoch | val Top-1 | simulated | hours |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| run | seed | init | state | epochs | best epoch | val Top-1 | simulated | stopped by "
+        "| hours |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for status in statuses:
         top1 = "-" if status.val_top1 is None else f"{status.val_top1:.3f}"
@@ -147,12 +150,17 @@ def status_markdown(statuses: Sequence[RunStatus]) -> str:
         sim = "-" if status.sim is None else f"{status.sim[0]}/{status.sim[1]}"
         lines.append(
             f"| {status.run} | {status.seed} | {status.init} | {status.state} | "
-            f"{status.epochs} | {best} | {top1} | {sim} | {status.seconds / 3600:.2f} |"
+            f"{status.epochs} | {best} | {top1} | {sim} | {status.stopped or '-'} | "
+            f"{status.seconds / 3600:.2f} |"
         )
+    capped = sum(s.stopped == STOP_REASONS[1] for s in statuses)
     counts = ", ".join(f"{sum(s.state == state for s in statuses)} {state}" for state in RUN_STATES)
     hours = sum(s.seconds for s in statuses) / 3600
     lines.append("")
-    lines.append(f"{len(statuses)} runs: {counts}; {hours:.2f} CPU hours recorded so far")
+    lines.append(
+        f"{len(statuses)} runs: {counts}; {capped} of the done stopped by the epoch cap; "
+        f"{hours:.2f} CPU hours recorded so far"
+    )
     return "\n".join(lines) + "\n"
 
 

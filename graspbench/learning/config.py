@@ -39,6 +39,29 @@ def state_path(out: Path) -> Path:
     return Path(out).with_suffix(".state.pt")
 
 
+STOP_REASONS = ("patience", "cap")
+"""Why a training run stopped: its patience ran out (validation had stopped improving, the
+design's sense of converged), or it reached its epoch cap first."""
+
+
+def stopped_by(epochs: int, best_epoch: int, cap: int, patience: int | None) -> str | None:
+    """Why a run that has trained ``epochs`` epochs, best at ``best_epoch``, stops there.
+
+    Args:
+        epochs: Epochs trained.
+        best_epoch: The epoch of its best validation score so far.
+        cap: Its epoch cap.
+        patience: Epochs in a row without a better score that stop it (None: no rule).
+
+    Returns:
+        "patience" where the patience rule stops it (even at the cap), "cap" where only the
+        cap does, None where it trains on.
+    """
+    if patience is not None and epochs - best_epoch >= patience:
+        return STOP_REASONS[0]
+    return STOP_REASONS[1] if epochs >= cap else None
+
+
 DEFAULT_VAL_FRACTION = 0.1
 """Share of the images, the last ones by index, held out for validation."""
 

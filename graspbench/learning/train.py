@@ -35,7 +35,13 @@ from graspbench.learning.checkpoint import (
     save_checkpoint,
     save_weights,
 )
-from graspbench.learning.config import TrainArgs, TrainingError, log_path, state_path
+from graspbench.learning.config import (
+    TrainArgs,
+    TrainingError,
+    log_path,
+    state_path,
+    stopped_by,
+)
 from graspbench.learning.data import GraspDataset
 from graspbench.learning.evaluate import physical_scores, top_k
 from graspbench.learning.losses import Q_ACTIVATION, LossWeights, loss_function
@@ -285,8 +291,7 @@ def _settings(args: TrainArgs) -> dict[str, Any]:
 
 def _finished(args: TrainArgs, epoch: int, best_epoch: int) -> bool:
     """Whether a run at ``epoch`` (best at ``best_epoch``) has reached its cap or patience."""
-    stalled = args.patience is not None and epoch - best_epoch >= args.patience
-    return epoch >= args.epochs or stalled
+    return stopped_by(epoch, best_epoch, args.epochs, args.patience) is not None
 
 
 def _write_state(args: TrainArgs, state: dict[str, Any]) -> None:
