@@ -378,6 +378,7 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
     # nothing, so the run is the lower cap's, copied and not trained again.
     _, stopped = run("runs", 2, 1)
     assert folder_stopped_by(stopped) == "patience"
+    (stopped / "model.state.pt").unlink()  # a finished run needs no state (none is committed)
     row, folder = run("runs", 4, 1)
     record = json.loads((folder / RESULT).read_text())
     assert record["continued_from"] == stopped.name and record["key"]["epochs"] == 4

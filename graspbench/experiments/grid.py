@@ -412,13 +412,13 @@ CONTINUED_FILES = (CHECKPOINT, log_path(Path(CHECKPOINT)).name, state_path(Path(
 def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> Path | None:
     """Start a run that has no folder yet from the same run under a lower epoch cap.
 
-    The run under the highest lower cap whose folder holds a training state is used: a
-    run under cap C and one under a lower cap are the same run up to the lower one's last
-    epoch (training resumes exactly, ``learning.train``), so what it trained is not
-    trained again. If it had stopped by patience before its cap, its outcome is this
-    run's: its folder is copied whole and its ``result.json`` given this run's key (and
-    ``continued_from``). Otherwise (it reached its cap, or was cut off) its checkpoint,
-    epoch log and training state are copied, and this run trains on from there. A
+    A run under cap C and one under a lower cap are the same run up to the lower one's
+    last epoch (training resumes exactly, ``learning.train``), so what the lower one
+    trained is not trained again. The highest lower cap that serves is used: a finished
+    run that patience stopped before its cap has this run's outcome, so its folder is
+    copied whole and its ``result.json`` given this run's key (and ``continued_from``);
+    a run that reached its cap, or was cut off, serves if its folder holds its training
+    state, whose checkpoint, epoch log and state are copied for this run to train on. A
     finished run made with other settings is not used.
 
     Returns:
@@ -430,9 +430,8 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
     for cap in range(settings.epochs - 1, 0, -1):
         lower = replace(settings, epochs=cap)
         source = run_folder(spec, lower)
-        if not state_path(source / CHECKPOINT).is_file():
-            continue
-        record = None
+        has_state = state_path(source / CHECKPOINT).is_file()
+        record, stopped = None, None
         if (source / RESULT).is_file():
             try:
                 record = json.loads((source / RESULT).read_text())
@@ -442,12 +441,15 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
                 continue
             if not same:
                 continue
+        whole = record is not None and stopped == STOP_REASONS[0]
+        if not (whole or has_state):
+            continue
         partial = folder.with_name(folder.name + ".partial")
         shutil.rmtree(partial, ignore_errors=True)
-        if record is not None and stopped == STOP_REASONS[0]:
+        if whole:
             shutil.copytree(source, partial)
             record = {
-                **record,
+                **(record or {}),
                 "key": run_key(spec, settings, data_hash),
                 "continued_from": source.name,
             }
