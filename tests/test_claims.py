@@ -179,6 +179,11 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
     verdict = decide(_claim("matches"), rows, runs=tmp_path)
     assert verdict["verdict"] == "reproduced" and verdict["capped"] == "B seed 1"
     assert "stopped by the epoch cap: B seed 1)" in claims_markdown([verdict])
+    # An undecided claim names no run, though B seed 1 stopped at its cap.
+    (tmp_path / folders[("a", "0")] / "sim").rename(tmp_path / "elsewhere")
+    undecided = decide(_claim("matches"), rows, runs=tmp_path)
+    assert (undecided["verdict"], undecided["capped"]) == ("undecided", "")
+    (tmp_path / "elsewhere").rename(tmp_path / folders[("a", "0")] / "sim")
     # Without a patience rule every run stops by the cap; without records, none is named.
     for (_, _), folder in folders.items():
         _record(tmp_path / folder, 3, 3, 3, None)
@@ -186,4 +191,3 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
     for folder in folders.values():
         (tmp_path / folder / "result.json").unlink()
     assert decide(_claim("matches"), rows)["capped"] == ""
-    assert decide(_claim("matches"), rows[:2])["capped"] == ""  # undecided

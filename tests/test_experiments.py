@@ -14,6 +14,7 @@ from graspbench.experiments.grid import (
     ExperimentSettings,
     RunSpec,
     compute_hours,
+    continue_lower_cap,
     folder_stopped_by,
     run_folder,
     run_grid,
@@ -369,6 +370,10 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
 
 def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_path, small_dataset):
     import json
+    import shutil
+
+    from graspbench.dataset.storage import read_manifest
+    from graspbench.learning.checkpoint import manifest_hash
 
     def run(runs, epochs, patience):
         settings = _settings(small_dataset, tmp_path / runs, epochs=epochs, patience=patience)
@@ -383,6 +388,8 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
     record = json.loads((folder / RESULT).read_text())
     assert record["continued_from"] == stopped.name and record["key"]["epochs"] == 4
     assert (folder / "model.pt").read_bytes() == (stopped / "model.pt").read_bytes()
+    sim_config = json.loads((folder / "sim" / "config.json").read_text())
+    assert sim_config["planner_options"]["model"] == str(folder / "model.pt")
     assert _read(folder / "model.csv") == _read(stopped / "model.csv")  # seconds too
     fresh, _ = run("fresh", 4, 1)
     assert _without_timing([row]) == _without_timing([fresh])
@@ -390,6 +397,10 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
     # trains on from epoch 3, to the rows and log of a run trained under 4 from the start.
     _, capped = run("runs", 2, 2)
     assert folder_stopped_by(capped) == "cap"
+    higher = _settings(small_dataset, tmp_path / "runs", epochs=4, patience=2)
+    data_hash = manifest_hash(read_manifest(small_dataset))
+    assert continue_lower_cap(SPECS[0], higher, data_hash) == capped
+    assert continue_lower_cap(SPECS[0], higher, data_hash) is None  # its folder exists now
     row, folder = run("runs", 4, 2)
     fresh, fresh_folder = run("fresh", 4, 2)
     log = _read(folder / "model.csv")
@@ -399,6 +410,22 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
         {k: v for k, v in r.items() if k != "seconds"} for r in _read(fresh_folder / "model.csv")
     ]
     assert "continued_from" not in json.loads((folder / RESULT).read_text())
+    # A lower cap's run made with other data is not continued, nor a state of other data.
+    other = _settings(small_dataset, tmp_path / "other", epochs=4, patience=1)
+    foreign = run_folder(SPECS[0], replace(other, epochs=2))
+    shutil.copytree(stopped, foreign)
+    record = json.loads((foreign / RESULT).read_text())
+    record["key"]["data_hash"] = "other data"
+    (foreign / RESULT).write_text(json.dumps(record))
+    assert continue_lower_cap(SPECS[0], other, data_hash) is None
+    assert continue_lower_cap(SPECS[0], other, "other data") == foreign  # whole: no state
+    cut = run_folder(SPECS[0], replace(higher, runs=tmp_path / "third", epochs=2))
+    shutil.copytree(capped, cut)
+    (cut / RESULT).unlink()  # cut off after its training: only the state speaks for it
+    third = replace(higher, runs=tmp_path / "third")
+    assert continue_lower_cap(SPECS[0], third, "other data") is None
+    assert not list((tmp_path / "third").glob(".*")) and not run_folder(SPECS[0], third).exists()
+    assert continue_lower_cap(SPECS[0], third, data_hash) == cut
 
 
 def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_rule_off(

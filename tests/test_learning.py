@@ -472,10 +472,14 @@ def test_patience_stops_where_the_full_run_last_improved_plus_patience(tmp_path,
         TrainArgs(data=".", out="x.pt", patience=0)
     assert stopped.meta["epochs_run"] - saved["epochs_run"] == patience
     assert stopped_by(expected, saved["epochs_run"], settings["epochs"], patience) == "patience"
-    assert stopped_by(8, 8, settings["epochs"], patience) == "cap"  # still improving at the cap
-    assert stopped_by(8, 6, settings["epochs"], patience) == "patience"  # both: patience
-    assert stopped_by(5, 4, settings["epochs"], patience) is None
-    assert stopped_by(8, 8, settings["epochs"], None) == "cap"
+
+
+def test_a_run_stops_by_patience_before_the_cap_and_by_the_cap_while_improving():
+    assert stopped_by(8, 8, 8, 2) == "cap"  # still improving at the cap
+    assert stopped_by(8, 6, 8, 2) == "patience"  # both hold at the cap: patience
+    assert stopped_by(5, 3, 8, 2) == "patience"
+    assert stopped_by(5, 4, 8, 2) is None
+    assert stopped_by(8, 8, 8, None) == "cap" and stopped_by(7, 1, 8, None) is None
 
 
 def _log_without_seconds(path):

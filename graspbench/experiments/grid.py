@@ -415,22 +415,27 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
     A run under cap C and one under a lower cap are the same run up to the lower one's
     last epoch (training resumes exactly, ``learning.train``), so what the lower one
     trained is not trained again. The highest lower cap that serves is used: a finished
-    run that patience stopped before its cap has this run's outcome, so its folder is
-    copied whole and its ``result.json`` given this run's key (and ``continued_from``);
-    a run that reached its cap, or was cut off, serves if its folder holds its training
-    state, whose checkpoint, epoch log and state are copied for this run to train on. A
-    finished run made with other settings is not used.
+    run that patience stopped (``stopped_by``) has this run's outcome, so its folder is
+    copied whole, its ``result.json`` given this run's key (and ``continued_from``) and its
+    protocol run's ``config.json`` this folder's checkpoint; a finished run that reached
+    its cap, or a cut-off one, serves if its folder holds a training state this run can
+    continue, whose checkpoint, epoch log and state are copied for this run to train on.
+    A finished run made with other settings, and a state trained with other settings or
+    data, are not used. The copied checkpoint's metadata still names the lower cap's
+    settings and folder.
 
     Returns:
         The folder continued from, None if none (or this run's folder already exists).
     """
+    from graspbench.learning.train import ResumeError, check_resumable
+
     folder = run_folder(spec, settings)
     if folder.exists():
         return None
+    partial = folder.with_name(f".{folder.name}.partial")
     for cap in range(settings.epochs - 1, 0, -1):
         lower = replace(settings, epochs=cap)
         source = run_folder(spec, lower)
-        has_state = state_path(source / CHECKPOINT).is_file()
         record, stopped = None, None
         if (source / RESULT).is_file():
             try:
@@ -441,27 +446,45 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
                 continue
             if not same:
                 continue
-        whole = record is not None and stopped == STOP_REASONS[0]
-        if not (whole or has_state):
-            continue
-        partial = folder.with_name(folder.name + ".partial")
         shutil.rmtree(partial, ignore_errors=True)
-        if whole:
+        if record is not None and stopped == STOP_REASONS[0]:
             shutil.copytree(source, partial)
             record = {
-                **(record or {}),
+                **record,
                 "key": run_key(spec, settings, data_hash),
                 "continued_from": source.name,
             }
             write_text_atomically(partial / RESULT, json.dumps(record, indent=2) + "\n")
-        else:
+            _point_protocol_run(partial / SIM_FOLDER, source, folder)
+        elif state_path(source / CHECKPOINT).is_file():
             partial.mkdir(parents=True)
             for name in CONTINUED_FILES:
                 if (source / name).is_file():
                     shutil.copy2(source / name, partial / name)
+            try:
+                check_resumable(
+                    replace(train_args(spec, settings), out=partial / CHECKPOINT), data_hash
+                )
+            except ResumeError:
+                shutil.rmtree(partial)
+                continue
+        else:
+            continue
         partial.rename(folder)
         return source
     return None
+
+
+def _point_protocol_run(sim: Path, source: Path, folder: Path) -> None:
+    """Make a copied protocol run's ``config.json`` name the copy's checkpoint."""
+    config_path = sim / "config.json"
+    if not config_path.is_file():
+        return
+    config = json.loads(config_path.read_text())
+    options = config.get("planner_options") or {}
+    if options.get("model") == str(source / CHECKPOINT):
+        options["model"] = str(folder / CHECKPOINT)
+        write_text_atomically(config_path, json.dumps(config, indent=2) + "\n")
 
 
 def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:

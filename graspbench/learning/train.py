@@ -300,6 +300,23 @@ def _write_state(args: TrainArgs, state: dict[str, Any]) -> None:
         torch.save(state, partial)
 
 
+def check_resumable(args: TrainArgs, data_hash: str) -> None:
+    """Check that ``train(args, resume=True)`` can continue the state beside ``args.out``.
+
+    Args:
+        args: The run's settings.
+        data_hash: The manifest hash of the dataset it will train on
+            (``learning.checkpoint.manifest_hash``).
+
+    Raises:
+        ResumeError: If the state cannot be read, or was trained with other settings or
+            other data.
+    """
+    state = _read_state(args)
+    if state["meta"]["dataset"]["manifest_hash"] != data_hash:
+        raise ResumeError(f"{state_path(args.out)} was trained on other data")
+
+
 def _read_state(args: TrainArgs) -> dict[str, Any]:
     """The saved state of ``args.out``'s run, checked against ``args``.
 
