@@ -156,16 +156,12 @@ def train(args: TrainArgs, progress: bool = True, resume: bool = False) -> Train
     best, best_epoch, done, before = -1.0, 0, 0, 0.0
     best_weights: dict[str, torch.Tensor] = {}
     best_meta: dict[str, Any] = {}
-    state = _read_state(args) if resume and state_path(args.out).is_file() else None
+    resumable = resume and state_path(args.out).is_file()
+    state = check_resumable(args, meta["dataset"]["manifest_hash"]) if resumable else None
     if state is None:
         # A fresh run must not leave an older run's state beside its own checkpoint.
         state_path(args.out).unlink(missing_ok=True)
     else:
-        if state["meta"]["dataset"]["manifest_hash"] != meta["dataset"]["manifest_hash"]:
-            raise ResumeError(
-                f"{state_path(args.out)} was trained on another version of {args.data} "
-                "(its manifest changed); train without --resume or choose another --out"
-            )
         try:
             model.load_state_dict(state["model"])
             optimiser.load_state_dict(state["optimiser"])
@@ -300,8 +296,8 @@ def _write_state(args: TrainArgs, state: dict[str, Any]) -> None:
         torch.save(state, partial)
 
 
-def check_resumable(args: TrainArgs, data_hash: str) -> None:
-    """Check that ``train(args, resume=True)`` can continue the state beside ``args.out``.
+def check_resumable(args: TrainArgs, data_hash: str) -> dict[str, Any]:
+    """The state beside ``args.out``, checked that ``train(args, resume=True)`` can continue it.
 
     Args:
         args: The run's settings.
@@ -314,7 +310,11 @@ def check_resumable(args: TrainArgs, data_hash: str) -> None:
     """
     state = _read_state(args)
     if state["meta"]["dataset"]["manifest_hash"] != data_hash:
-        raise ResumeError(f"{state_path(args.out)} was trained on other data")
+        raise ResumeError(
+            f"{state_path(args.out)} was trained on another version of {args.data} "
+            "(its manifest changed); train without --resume or choose another --out"
+        )
+    return state
 
 
 def _read_state(args: TrainArgs) -> dict[str, Any]:
