@@ -1,1 +1,1 @@
-graspbench experiment clutter --data data/balanced-5k --clutter-data data/clutter-500 --workers 2 --epochs 30 --init pytorch --patience 0 --seeds 0 --sim-protocol clutter-paper
+graspbench experiment clutter --data data/balanced-5k --clutter-data data/clutter-500 --workers 2 --epochs 30 --init pytorch --scale-images 100 --widths 1,1.15,1.3,1.5,2 --patience 0 --seeds 0 --sim-protocol clutter-paper

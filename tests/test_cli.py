@@ -96,6 +96,9 @@ def test_a_bad_baseline_is_a_one_line_error_before_anything_runs(
         (("bench", "--image-size", "1"), "below the minimum 2"),
         (("bench", "--attempts", "many"), "'many' is not a whole number"),
         (("launch",), "invalid choice: 'launch'"),
+        (("experiment", "labels", "--widths", "1,1.5,1"), "'1,1.5,1' names a number twice"),
+        (("experiment", "labels", "--widths", "1,0"), "0.0 is not positive"),
+        (("experiment", "labels", "--widths", ","), "',' names no number"),
     ],
 )
 def test_bad_arguments_are_one_line_errors(args, message, run_cli):

@@ -58,6 +58,8 @@ def _tiny_options(data, tmp_path, protocol):
         "0",
         "--scale-images",
         "1",
+        "--widths",
+        "1,2",
         "--sim-protocol",
         protocol,
         "--sim-objects",
@@ -146,21 +148,35 @@ def test_a_table_is_the_same_with_one_or_two_workers_and_reuses_its_runs(tmp_pat
 
 
 def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path, small_dataset):
+    import json
+
     settings = _settings(small_dataset, tmp_path)
-    list(run_grid(SPECS[:1], settings, progress=False))
-    record = run_folder(SPECS[0], settings) / RESULT
-    other = _settings(small_dataset, tmp_path, physical_images=0)
+    (first,) = run_grid(SPECS[:1], settings, progress=False)
+    folder = run_folder(SPECS[0], settings)
+    record = folder / RESULT
+    other = _settings(small_dataset, tmp_path, physical_images=0, widths=(1.5,))
     with pytest.raises(ExperimentError, match="other settings"):
         list(run_grid(SPECS[:1], other, progress=False))
-    rows = list(
-        run_grid(
-            SPECS[:1],
-            _settings(small_dataset, tmp_path, physical_images=0, overwrite=True),
-            progress=False,
-        )
+    # Only the evaluation differs: the checkpoint is evaluated again, not retrained, even
+    # from a folder that kept no training state (as the committed runs).
+    (folder / "model.state.pt").unlink()
+    checkpoint = (folder / "model.pt").read_bytes()
+    (rows,) = run_grid(SPECS[:1], replace(other, overwrite=True), progress=False)
+    assert (rows["physical_images"], rows["width_scale"]) == (0, 1.5)
+    assert (folder / "model.pt").read_bytes() == checkpoint
+    assert not (folder / "model.state.pt").exists()
+    assert rows["train_seconds"] == first["train_seconds"]
+    assert rows["epochs"] == first["epochs"]
+    assert json.loads(record.read_text())["key"] == run_key(
+        SPECS[0], other, json.loads(record.read_text())["key"]["data_hash"]
     )
-    assert rows[0]["physical_images"] == 0
-    assert record.exists()
+    # Training settings that differ (another dataset under the same folder name) retrain.
+    key = json.loads(record.read_text())
+    key["key"]["data_hash"] = "another"
+    record.write_text(json.dumps(key))
+    (again,) = run_grid(SPECS[:1], replace(other, overwrite=True), progress=False)
+    assert (folder / "model.state.pt").exists()
+    assert again["train_seconds"] != first["train_seconds"]
 
 
 def test_each_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):
@@ -264,12 +280,18 @@ def test_the_planner_table_runs_shipped_and_trained_planners(tmp_path, small_dat
 def test_experiment_cli_writes_the_sam_table_and_rejects_an_unknown_planner(
     tmp_path, small_dataset, run_cli, monkeypatch
 ):
+    import json
+
     common = _tiny_options(small_dataset, tmp_path, "ci")
     done = run_cli("experiment", "sam", *common, "--table", tmp_path / "sam.csv")
     assert done.returncode == 0, done.stderr
     assert len(_read(tmp_path / "sam.csv")) == 4
     assert "its 4 training runs took" in done.stdout and "CPU hours" in done.stdout
     assert "experiment sam" in (tmp_path / "sam.command").read_text()
+    records = [json.loads(p.read_text()) for p in (tmp_path / "runs").glob("*/result.json")]
+    assert len(records) == 4
+    assert all(r["key"]["widths"] == [1.0, 2.0] for r in records)  # --widths 1,2
+    assert all(r["key"]["scale_images"] == 1 for r in records)
     bad = run_cli("experiment", "planners", *common, "--planners", "random,nope")
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "unknown planner 'nope'" in bad.stderr

@@ -13,6 +13,7 @@ from graspbench.cli.options import (
     executor_of,
     names,
     positive,
+    positive_floats,
 )
 from graspbench.experiments.grid import (
     CLUTTER_SIM_PROTOCOL,
@@ -31,6 +32,7 @@ SETTINGS_FIELDS = (
     "patience",
     "physical_images",
     "scale_images",
+    "widths",
     "init",
     "overwrite",
 )
@@ -38,12 +40,23 @@ SETTINGS_FIELDS = (
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
 SETTINGS_FLAGS = {
     "physical_images": Flag(minimum=0),
+    "scale_images": Flag(
+        minimum=1,
+        help="validation images whose best grasp is executed at each width scale to choose "
+        "the run's width scale, the shipped planners' rule (default: all of them)",
+    ),
     "patience": Flag(
         type=epochs_or_off,
         metavar="EPOCHS",
         help="stop each run once this many epochs in a row brought no better validation "
         "Top-1, --epochs being the cap; 0 turns the rule off (every run trains --epochs, the "
         "budget of the tables made before the rule); a run folder's name says it when set",
+    ),
+    "widths": Flag(
+        type=positive_floats,
+        metavar="S,S,...",
+        help="width scales tried when choosing each run's width scale (the tables made "
+        "before 2026-12-20 tried 1,1.15,1.3,1.5,2 on 100 images)",
     ),
     "init": Flag(
         choices=INITS,

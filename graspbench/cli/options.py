@@ -124,6 +124,16 @@ def positive_float(text: str) -> float:
     return value
 
 
+def positive_floats(text: str) -> tuple[float, ...]:
+    """An argument type: distinct numbers above 0, separated by commas."""
+    values = tuple(positive_float(item) for item in names(text))
+    if not values:
+        raise argparse.ArgumentTypeError(f"'{text}' names no number")
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"'{text}' names a number twice")
+    return values
+
+
 def solver_residual(text: str) -> float:
     """An argument type: the solver's early-stopping threshold, in (0, 1) m/s."""
     value = positive_float(text)

@@ -55,9 +55,11 @@ RESULT = "result.json"
 CHECKPOINT = "model.pt"
 SIM_FOLDER = "sim"
 """The protocol run's tables inside a run folder."""
-WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0)
+WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 10.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
-:func:`choose_width_scale`)."""
+:func:`choose_width_scale`). They reach the gripper's full opening (10 opens it fully for
+any predicted width above a tenth of it) because runs whose widths are too narrow chose the
+largest of an earlier list that stopped at 2 (``results/README.md``)."""
 DEFAULT_EPOCHS = 100
 """Epoch cap of every run: twice the paper's 50, so that the patience rule, not the cap,
 ends a run (``results/README.md`` says which runs the paper's cap stopped)."""
@@ -109,17 +111,17 @@ ROW_COLUMNS = (
     "run_seconds",
     "folder",
 )
-"""Columns of an experiment table. Rates are fractions. ``images`` counts the training
-images used (those with at least one label); Top-1/Top-5 and the width and angle errors are
-on every validation image with all its labels; ``accuracy``/``recall``/``precision`` from
-100 uniformly drawn grasps executed on each of ``physical_images`` validation images;
-``physical_top1`` is the share of those images whose best grasp succeeded at the chosen
-``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson
-95 % interval, removal rate (clutter-type protocols only) and share of attempts without a
-collision; ``train_seconds`` is the whole training (every sitting of it) and ``run_seconds``
-the whole run (training, evaluations and the protocol; one CPU thread throughout, so a
-table's compute is the sum of its runs' ``run_seconds``), the only timings; ``folder`` the run's
-folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
+"""Columns of an experiment table. Rates are fractions. ``images`` counts the training images used
+(those with at least one label); Top-1/Top-5 and the width and angle errors are on every
+validation image with all its labels; ``accuracy``/``recall``/``precision`` from 100 uniformly
+drawn grasps executed on each of ``physical_images`` validation images; ``physical_top1`` is
+the share of the ``scale_images`` validation images whose best grasp succeeded at the chosen
+``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson 95 %
+interval, removal rate (clutter-type protocols only) and share of attempts without a collision;
+``train_seconds`` is the whole training (every sitting of it) and ``run_seconds`` the whole run
+(training, evaluations and the protocol; one CPU thread throughout, so a table's compute is the
+sum of its runs' ``run_seconds``), the only timings; ``folder`` the run's folder (checkpoint,
+epoch log, simulated tables in ``sim/``)."""
 
 
 class ExperimentError(GraspbenchError, ValueError):
@@ -175,12 +177,13 @@ class ExperimentSettings:
         physical_images: Validation images with 100 executed uniform grasps each, for
             accuracy and recall.
         scale_images: Validation images whose best grasp is executed at each width scale
-            to choose the run's width scale (the shipped planners' rule).
+            to choose the run's width scale, the shipped planners' rule (None: all of them).
         protocol: Protocol of the simulated evaluation (name or TOML path).
         objects: Object set of that protocol (None: the protocol's own).
         overwrite: Rerun runs whose folder holds a run with other settings; the
-            training is reused where only the evaluation differs (its saved state
-            matches) and starts afresh otherwise.
+            training is reused where only the evaluation differs (the finished run's
+            record names the same training, or its saved state matches: the checkpoint is
+            evaluated again) and starts afresh otherwise.
         widths: Width scales tried when choosing a run's scale.
         init: Weight initialisation of every run (one of ``INITS``); a run folder's name
             says it when it is not PyTorch's default.
@@ -195,7 +198,7 @@ class ExperimentSettings:
     seed: int = DEFAULT_SEEDS[0]
     workers: int = 1
     physical_images: int = 50
-    scale_images: int = 100
+    scale_images: int | None = None
     protocol: str = SIM_PROTOCOL
     objects: str | None = None
     overwrite: bool = False
@@ -210,8 +213,10 @@ class ExperimentSettings:
             raise ExperimentError(f"unknown init '{self.init}': valid are {', '.join(INITS)}")
         if self.epochs < 1 or self.workers < 1:
             raise ExperimentError("epochs and workers must be at least 1")
-        if self.physical_images < 0 or self.scale_images < 1:
+        if self.physical_images < 0 or (self.scale_images is not None and self.scale_images < 1):
             raise ExperimentError("physical images must be >= 0 and scale images >= 1")
+        if not self.widths or not all(scale > 0 for scale in self.widths):
+            raise ExperimentError(f"width scales must be positive numbers, got {self.widths}")
 
 
 def width_weight(loss: str) -> float:
@@ -266,9 +271,11 @@ def _evaluation_size(spec: RunSpec, settings: ExperimentSettings) -> dict:
 
 
 def choose_width_scale(
-    model, q_activation: str, val, images: int, widths: Sequence[float] = WIDTH_SCALES
+    model, q_activation: str, val, images: int | None, widths: Sequence[float] = WIDTH_SCALES
 ) -> tuple[float, dict[float, float]]:
     """The smallest width scale whose physical Top-1 is the best of ``widths``.
+
+    The physical Top-1 is measured on the first ``images`` of ``val`` (None: all of them).
 
     Returns:
         The chosen scale and the physical Top-1 at each scale tried.
@@ -318,18 +325,26 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     checkpoint = folder / CHECKPOINT
     data = run_data(spec, settings)
     args = train_args(spec, settings)
-    # A result left by an earlier version of this run must not outlive a rerun that fails.
-    (folder / RESULT).unlink(missing_ok=True)
-    try:  # an interrupted run continues from its last finished epoch
-        trained = train(args, progress=False, resume=True)
-    except ResumeError as exc:  # its state was made with other settings or data
-        if not settings.overwrite:
-            raise ExperimentError(
-                f"{folder} holds a training state this run cannot continue ({exc}); "
-                "use --overwrite to train it afresh, or another --runs folder"
-            ) from None
-        shutil.rmtree(folder)
-        trained = train(args, progress=False)
+    previous = _trained_row(spec, settings, data_hash)
+    if previous is not None:
+        # Only the evaluation changed: the checkpoint is this run's. The earlier record
+        # stays until this one replaces it, since it is all that says the run was trained.
+        epochs_run, train_seconds = int(previous["epochs"]), float(previous["train_seconds"])
+    else:
+        # A result left by an earlier version of this run must not outlive a rerun that fails.
+        (folder / RESULT).unlink(missing_ok=True)
+        try:  # an interrupted run continues from its last finished epoch
+            trained = train(args, progress=False, resume=True)
+        except ResumeError as exc:  # its state was made with other settings or data
+            if not settings.overwrite:
+                raise ExperimentError(
+                    f"{folder} holds a training state this run cannot continue ({exc}); "
+                    "use --overwrite to train it afresh, or another --runs folder"
+                ) from None
+            shutil.rmtree(folder)
+            trained = train(args, progress=False)
+        epochs_run = trained.meta.get("epochs_run", settings.epochs)
+        train_seconds = trained.meta["total_seconds"]
     trained_at = time.perf_counter()
     model, meta = load_checkpoint(checkpoint)
     q_activation = meta["q_activation"]
@@ -369,7 +384,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "loss": spec.loss,
         "labels_per_image": spec.labels_per_image,
         "images": meta["dataset"]["train_images"],
-        "epochs": trained.meta.get("epochs_run", settings.epochs),
+        "epochs": epochs_run,
         "seed": settings.seed,
         "init": settings.init,
         "best_epoch": meta["metrics"]["epoch"],
@@ -392,9 +407,9 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "sim_ci_high": float(sim["ci_high"]),
         "sim_removal_rate": float(sim["removal_rate"]) if sim["removal_rate"] else None,
         "sim_collision_free_ratio": float(sim["collision_free_ratio"]),
-        "train_seconds": trained.meta["total_seconds"],
+        "train_seconds": train_seconds,
         # Training's earlier sittings count; the evaluations of this one follow it.
-        "run_seconds": trained.meta["total_seconds"] + time.perf_counter() - trained_at,
+        "run_seconds": train_seconds + time.perf_counter() - trained_at,
     }
     record = {
         "key": run_key(spec, settings, data_hash),
@@ -505,6 +520,33 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
             "(another dataset, seed or budget); use --overwrite or another --runs folder"
         )
     return row
+
+
+TRAINING_KEY_FIELDS = ("spec", "data_hash", "epochs", "seed", "init", "width_weight", "patience")
+"""The parts of a run's key that its training depends on; the others set its evaluation."""
+
+
+def _trained_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
+    """The row of a finished run in ``spec``'s folder trained as this run would be, else None.
+
+    Its evaluation settings (width scales, validation images, protocol) may differ: its
+    checkpoint is then this run's, and an ``--overwrite`` evaluates it again instead of
+    training it again (a finished run's folder need not keep a training state).
+    """
+    folder = run_folder(spec, settings)
+    if not (folder / CHECKPOINT).is_file():
+        return None
+    try:
+        record = json.loads((folder / RESULT).read_text())
+        key, row = record["key"], record["row"]
+        int(row["epochs"]), float(row["train_seconds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+    def training(of: dict) -> dict:
+        return {field: of.get(field) for field in TRAINING_KEY_FIELDS}
+
+    return row if _same_run(training(key), training(run_key(spec, settings, data_hash))) else None
 
 
 def _same_run(saved: dict, wanted: dict) -> bool:
