@@ -149,6 +149,9 @@ def test_a_table_is_the_same_with_one_or_two_workers_and_reuses_its_runs(tmp_pat
 
 def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path, small_dataset):
     import json
+    import shutil
+
+    from graspbench.learning.checkpoint import load_checkpoint
 
     settings = _settings(small_dataset, tmp_path)
     (first,) = run_grid(SPECS[:1], settings, progress=False)
@@ -161,22 +164,36 @@ def test_a_run_folder_with_other_settings_is_refused_unless_overwritten(tmp_path
     # from a folder that kept no training state (as the committed runs).
     (folder / "model.state.pt").unlink()
     checkpoint = (folder / "model.pt").read_bytes()
+    said = json.loads(record.read_text())
+    record.write_text(json.dumps({**said, "continued_from": "a-lower-cap"}))
     (rows,) = run_grid(SPECS[:1], replace(other, overwrite=True), progress=False)
     assert (rows["physical_images"], rows["width_scale"]) == (0, 1.5)
     assert (folder / "model.pt").read_bytes() == checkpoint
     assert not (folder / "model.state.pt").exists()
+    assert json.loads(record.read_text())["continued_from"] == "a-lower-cap"  # kept
+    assert not (folder / ".sim.partial").exists()
+    assert (folder / "sim" / "summary.csv").is_file()
     assert rows["train_seconds"] == first["train_seconds"]
     assert rows["epochs"] == first["epochs"]
     assert json.loads(record.read_text())["key"] == run_key(
         SPECS[0], other, json.loads(record.read_text())["key"]["data_hash"]
     )
+    # A checkpoint that is not the one the record describes (another run's) is retrained.
+    list(run_grid(SPECS[1:], settings, progress=False))
+    shutil.copy(run_folder(SPECS[1], settings) / "model.pt", folder / "model.pt")
+    foreign = replace(other, overwrite=True, widths=(2.0,))
+    (retrained,) = run_grid(SPECS[:1], foreign, progress=False)
+    assert (folder / "model.state.pt").exists()
+    assert retrained["train_seconds"] != first["train_seconds"]
+    assert load_checkpoint(folder / "model.pt")[1]["training"]["loss"] == SPECS[0].loss
     # Training settings that differ (another dataset under the same folder name) retrain.
+    (folder / "model.state.pt").unlink()
     key = json.loads(record.read_text())
     key["key"]["data_hash"] = "another"
     record.write_text(json.dumps(key))
     (again,) = run_grid(SPECS[:1], replace(other, overwrite=True), progress=False)
     assert (folder / "model.state.pt").exists()
-    assert again["train_seconds"] != first["train_seconds"]
+    assert again["train_seconds"] != retrained["train_seconds"]
 
 
 def test_each_init_trains_its_own_runs_and_says_so(tmp_path, small_dataset):

@@ -64,7 +64,10 @@ SETTINGS_FLAGS = {
         "initialisation of every run (rows say it; run folders unless pytorch, the "
         "default of the runs cached before He's); init uses each",
     ),
-    "overwrite": Flag(help="Retrain runs and rerun protocol cells made with other settings"),
+    "overwrite": Flag(
+        help="Rerun runs and protocol cells made with other settings: a run trained alike "
+        "is only evaluated again, others are retrained"
+    ),
 }
 
 

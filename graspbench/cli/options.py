@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 DEFAULT_RUNS = "runs"
@@ -125,13 +126,15 @@ def positive_float(text: str) -> float:
 
 
 def positive_floats(text: str) -> tuple[float, ...]:
-    """An argument type: distinct numbers above 0, separated by commas."""
+    """An argument type: distinct finite numbers above 0, separated by commas; sorted."""
     values = tuple(positive_float(item) for item in names(text))
     if not values:
         raise argparse.ArgumentTypeError(f"'{text}' names no number")
+    if not all(math.isfinite(value) for value in values):
+        raise argparse.ArgumentTypeError(f"'{text}' names a number that is not finite")
     if len(set(values)) != len(values):
         raise argparse.ArgumentTypeError(f"'{text}' names a number twice")
-    return values
+    return tuple(sorted(values))
 
 
 def solver_residual(text: str) -> float:

@@ -120,7 +120,8 @@ the share of the ``scale_images`` validation images whose best grasp succeeded a
 interval, removal rate (clutter-type protocols only) and share of attempts without a collision;
 ``train_seconds`` is the whole training (every sitting of it) and ``run_seconds`` the whole run
 (training, evaluations and the protocol; one CPU thread throughout, so a table's compute is the
-sum of its runs' ``run_seconds``), the only timings; ``folder`` the run's folder (checkpoint,
+sum of its runs' ``run_seconds``; a run evaluated again counts its latest evaluation only), the
+only timings; ``folder`` the run's folder (checkpoint,
 epoch log, simulated tables in ``sim/``)."""
 
 
@@ -181,9 +182,9 @@ class ExperimentSettings:
         protocol: Protocol of the simulated evaluation (name or TOML path).
         objects: Object set of that protocol (None: the protocol's own).
         overwrite: Rerun runs whose folder holds a run with other settings; the
-            training is reused where only the evaluation differs (the finished run's
-            record names the same training, or its saved state matches: the checkpoint is
-            evaluated again) and starts afresh otherwise.
+            training is reused where only the evaluation differs (a finished run whose
+            record and checkpoint name the same training is evaluated again; a saved state
+            of the same training is continued) and starts afresh otherwise.
         widths: Width scales tried when choosing a run's scale.
         init: Weight initialisation of every run (one of ``INITS``); a run folder's name
             says it when it is not PyTorch's default.
@@ -325,11 +326,12 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     checkpoint = folder / CHECKPOINT
     data = run_data(spec, settings)
     args = train_args(spec, settings)
-    previous = _trained_row(spec, settings, data_hash)
+    previous = _trained_record(spec, settings, data_hash)
     if previous is not None:
         # Only the evaluation changed: the checkpoint is this run's. The earlier record
         # stays until this one replaces it, since it is all that says the run was trained.
-        epochs_run, train_seconds = int(previous["epochs"]), float(previous["train_seconds"])
+        epochs_run = int(previous["row"]["epochs"])
+        train_seconds = float(previous["row"]["train_seconds"])
     else:
         # A result left by an earlier version of this run must not outlive a rerun that fails.
         (folder / RESULT).unlink(missing_ok=True)
@@ -366,10 +368,13 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     protocol = load_protocol(settings.protocol).with_overrides(
         objects=settings.objects, image_size=int(meta["image_size"])
     )
+    # Beside the protocol tables of an earlier evaluation, which stay until the record goes.
+    sim_partial = folder / f".{SIM_FOLDER}.partial"
+    shutil.rmtree(sim_partial, ignore_errors=True)
     summary_path = run_protocol(
         protocol,
         "learned",
-        folder / SIM_FOLDER,
+        sim_partial,
         workers=1,
         overwrite=True,
         progress=False,
@@ -416,6 +421,11 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "row": row,
         "physical_top1_by_width_scale": {str(s): r for s, r in by_scale.items()},
     }
+    if previous is not None:  # what else it said of the training (``continued_from``) holds
+        record.update({k: v for k, v in previous.items() if k not in record})
+    (folder / RESULT).unlink(missing_ok=True)
+    shutil.rmtree(folder / SIM_FOLDER, ignore_errors=True)
+    sim_partial.rename(folder / SIM_FOLDER)
     write_text_atomically(folder / RESULT, json.dumps(record, indent=2) + "\n")
     return row
 
@@ -451,18 +461,20 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
     for cap in range(settings.epochs - 1, 0, -1):
         lower = replace(settings, epochs=cap)
         source = run_folder(spec, lower)
-        record, stopped = None, None
+        record, stopped, same = None, None, False
         if (source / RESULT).is_file():
             try:
                 record = json.loads((source / RESULT).read_text())
                 stopped = record_stopped_by(record)
-                same = _same_run(record["key"], run_key(spec, lower, data_hash))
+                wanted = run_key(spec, lower, data_hash)
+                same = _same_run(record["key"], wanted)
+                alike = _same_training(record["key"], wanted)
             except (OSError, ValueError, KeyError, TypeError):
                 continue
-            if not same:
+            if not alike:  # where only the evaluation differs, its state may still serve
                 continue
         shutil.rmtree(partial, ignore_errors=True)
-        if record is not None and stopped == STOP_REASONS[0]:
+        if record is not None and same and stopped == STOP_REASONS[0]:
             shutil.copytree(source, partial)
             record = {
                 **record,
@@ -516,8 +528,9 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
         if settings.overwrite:
             return None
         raise ExperimentError(
-            f"{path.parent} holds a run made with other settings "
-            "(another dataset, seed or budget); use --overwrite or another --runs folder"
+            f"{path.parent} holds a run made with other settings (another dataset, seed, "
+            "budget or evaluation rule); use --overwrite (a run trained alike is only "
+            "evaluated again) or another --runs folder"
         )
     return row
 
@@ -526,27 +539,44 @@ TRAINING_KEY_FIELDS = ("spec", "data_hash", "epochs", "seed", "init", "width_wei
 """The parts of a run's key that its training depends on; the others set its evaluation."""
 
 
-def _trained_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
-    """The row of a finished run in ``spec``'s folder trained as this run would be, else None.
+def _same_training(saved: dict, wanted: dict) -> bool:
+    """Whether two run keys name the same training (their evaluations may differ)."""
 
-    Its evaluation settings (width scales, validation images, protocol) may differ: its
-    checkpoint is then this run's, and an ``--overwrite`` evaluates it again instead of
-    training it again (a finished run's folder need not keep a training state).
+    def training(key: dict) -> dict:
+        return {field: key.get(field) for field in TRAINING_KEY_FIELDS}
+
+    return _same_run(training(saved), training(wanted))
+
+
+def _trained_record(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
+    """The record of a finished run in ``spec``'s folder trained as this run would be, else None.
+
+    Its evaluation settings (width scales, validation images) may differ: its checkpoint is
+    then this run's, and an ``--overwrite`` evaluates it again instead of training it again
+    (a finished run's folder need not keep a training state). The record's key and the
+    checkpoint's own metadata must both name this run's training: its settings, its data
+    and the best epoch the record reports.
     """
+    from graspbench.learning.checkpoint import CheckpointError, load_checkpoint
+    from graspbench.learning.train import changed_settings
+
     folder = run_folder(spec, settings)
-    if not (folder / CHECKPOINT).is_file():
-        return None
     try:
         record = json.loads((folder / RESULT).read_text())
         key, row = record["key"], record["row"]
-        int(row["epochs"]), float(row["train_seconds"])
-    except (OSError, ValueError, KeyError, TypeError):
+        epochs, best = int(row["epochs"]), int(row["best_epoch"])
+        float(row["train_seconds"])
+        if not _same_training(key, run_key(spec, settings, data_hash)):
+            return None
+        _, meta = load_checkpoint(folder / CHECKPOINT)
+        same = (
+            meta["dataset"]["manifest_hash"] == data_hash
+            and int(meta["metrics"]["epoch"]) == best <= epochs
+            and not changed_settings(meta["training"], train_args(spec, settings))
+        )
+    except (OSError, ValueError, KeyError, TypeError, CheckpointError):
         return None
-
-    def training(of: dict) -> dict:
-        return {field: of.get(field) for field in TRAINING_KEY_FIELDS}
-
-    return row if _same_run(training(key), training(run_key(spec, settings, data_hash))) else None
+    return record if same else None
 
 
 def _same_run(saved: dict, wanted: dict) -> bool:

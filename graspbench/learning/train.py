@@ -285,6 +285,21 @@ def _settings(args: TrainArgs) -> dict[str, Any]:
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()}
 
 
+def changed_settings(saved: dict[str, Any], args: TrainArgs) -> list[str]:
+    """What a run recorded with settings ``saved`` may not go on under ``args``.
+
+    Returns:
+        Each setting outside ``EXTENSIBLE_SETTINGS`` that differs, as ``"key old -> new"``
+        (empty: ``args`` trains the same run).
+    """
+    wanted = _settings(args)
+    return [
+        f"{key} {saved.get(key)!r} -> {wanted[key]!r}"
+        for key in wanted
+        if key not in EXTENSIBLE_SETTINGS and saved.get(key) != wanted[key]
+    ]
+
+
 def _finished(args: TrainArgs, epoch: int, best_epoch: int) -> bool:
     """Whether a run at ``epoch`` (best at ``best_epoch``) has reached its cap or patience."""
     return stopped_by(epoch, best_epoch, args.epochs, args.patience) is not None
@@ -333,12 +348,7 @@ def _read_state(args: TrainArgs) -> dict[str, Any]:
         ) from None
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
         raise ResumeError(f"{path}: not a format-{STATE_FORMAT} training state")
-    saved, wanted = state["settings"], _settings(args)
-    changed = [
-        f"{key} {saved.get(key)!r} -> {wanted[key]!r}"
-        for key in wanted
-        if key not in EXTENSIBLE_SETTINGS and saved.get(key) != wanted[key]
-    ]
+    changed = changed_settings(state["settings"], args)
     if changed:
         raise ResumeError(
             f"{path} was trained with other settings ({'; '.join(changed)}); "
