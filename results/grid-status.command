@@ -1,1 +1,1 @@
-for name in labels sam init; do echo "## experiment $name"; echo; graspbench experiment $name --data data/balanced-5k --status; echo; done > results/grid-status.md
+{ for name in labels sam init; do echo "## experiment $name"; echo; graspbench experiment $name --data data/balanced-5k --status; echo; done; echo "## experiment size"; echo; graspbench experiment size --data data/size-128 --size-data data/size-300 --seeds 0 --status; echo; } > results/grid-status.md
