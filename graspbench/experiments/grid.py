@@ -114,15 +114,14 @@ ROW_COLUMNS = (
 """Columns of an experiment table. Rates are fractions. ``images`` counts the training images used
 (those with at least one label); Top-1/Top-5 and the width and angle errors are on every
 validation image with all its labels; ``accuracy``/``recall``/``precision`` from 100 uniformly
-drawn grasps executed on each of ``physical_images`` validation images; ``physical_top1`` is
-the share of the ``scale_images`` validation images whose best grasp succeeded at the chosen
+drawn grasps executed on each of ``physical_images`` validation images; ``physical_top1`` is the
+share of the ``scale_images`` validation images whose best grasp succeeded at the chosen
 ``width_scale``; ``sim_*`` are the protocol's attempts, successes, success rate, Wilson 95 %
 interval, removal rate (clutter-type protocols only) and share of attempts without a collision;
 ``train_seconds`` is the whole training (every sitting of it) and ``run_seconds`` the whole run
 (training, evaluations and the protocol; one CPU thread throughout, so a table's compute is the
 sum of its runs' ``run_seconds``; a run evaluated again counts its latest evaluation only), the
-only timings; ``folder`` the run's folder (checkpoint,
-epoch log, simulated tables in ``sim/``)."""
+only timings; ``folder`` the run's folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
 
 
 class ExperimentError(GraspbenchError, ValueError):
