@@ -7,8 +7,11 @@ import statistics
 import pytest
 
 from graspbench.experiments.claims import (
+    CLAIMS,
     COLLAPSE_FRACTION,
     MIN_SEEDS,
+    ONCE,
+    SIZE,
     VERDICT_COLUMNS,
     Claim,
     ClaimError,
@@ -142,6 +145,23 @@ def test_verdicts_on_fewer_seeds_than_the_rule_needs_are_provisional(tmp_path):
     text = claims_markdown([final, early])
     assert f"reproduced, provisional: 1 of {MIN_SEEDS} seeds" in text
     assert text.count("provisional") == 1
+
+
+def test_a_claim_checked_once_is_final_on_one_seed(tmp_path):
+    rows = _rows(tmp_path, "a", [0.80], [[1, 0] * 20]) + _rows(tmp_path, "b", [0.81], [[1, 0] * 20])
+    once = Claim("hand-made", "table.csv", "a", "b", "not_worse", ONCE)
+    verdict = decide(once, rows)
+    assert (verdict["verdict"], verdict["seeds"], verdict["seeds_needed"]) == ("reproduced", 1, 1)
+    assert verdict["provisional"] == "no"
+    assert "provisional" not in claims_markdown([verdict])
+    twice = decide(Claim("hand-made", "table.csv", "a", "b", "not_worse", 2), rows)
+    assert twice["provisional"] == "yes"
+    assert "provisional: 1 of 2 seeds" in claims_markdown([twice])
+    # The image-size check is the only one the issue asks for once.
+    assert {c.seeds_needed for c in CLAIMS if c.table == SIZE} == {ONCE}
+    assert {c.seeds_needed for c in CLAIMS if c.table != SIZE} == {MIN_SEEDS}
+    with pytest.raises(ClaimError, match="at least one seed"):
+        Claim("hand-made", "table.csv", "a", "b", "matches", 0)
 
 
 def test_a_claim_is_read_from_the_table_given_in_place_of_its_own(tmp_path):

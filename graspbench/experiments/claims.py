@@ -12,9 +12,10 @@ simulated outcomes paired unit by unit within each seed and pooled over the seed
 - ``better`` (A beats B): A is significantly better, paired, at 5 %.
 
 A claim whose runs are missing from the table, or whose runs' simulated tables are not in
-the run folders, is ``undecided``, with the reason. A verdict drawn from fewer than
-MIN_SEEDS seeds common to both runs is marked provisional: the rule was applied, but to
-less evidence than the claims need. A verdict whose runs, at some seed, stopped at their
+the run folders, is ``undecided``, with the reason. A verdict drawn from fewer seeds common
+to both runs than its claim needs (MIN_SEEDS, or ONCE for the image-size check, which the
+claims issue asks for once) is marked provisional: the rule was applied, but to less
+evidence than the claim needs. A verdict whose runs, at some seed, stopped at their
 epoch cap rather than by patience names them (``capped``): those runs had not converged
 by the design's own rule. No judgement by hand: the table of
 verdicts is :func:`decide` applied to the experiment tables.
@@ -38,6 +39,8 @@ COLLAPSE_FRACTION = 0.5
 """``collapses``: A's mean Top-1 is below this share of B's."""
 MIN_SEEDS = 3
 """Seeds of both runs a verdict needs to be final; fewer make it provisional."""
+ONCE = 1
+"""Seeds a claim checked once by design (the image size) needs."""
 TABLE_COLUMNS = ("run", "seed", "top1")
 """Columns of an experiment table that every rule reads."""
 RULES = ("matches", "not_worse", "collapses", "better")
@@ -52,6 +55,7 @@ VERDICT_COLUMNS = (
     "b",
     "rule",
     "seeds",
+    "seeds_needed",
     "a_top1",
     "b_top1",
     "paired",
@@ -76,6 +80,7 @@ class Claim:
         a: ``run`` of the claim's subject.
         b: ``run`` it is compared with.
         rule: One of ``RULES``.
+        seeds_needed: Seeds of both runs the verdict needs to be final, not provisional.
     """
 
     name: str
@@ -83,10 +88,13 @@ class Claim:
     a: str
     b: str
     rule: str
+    seeds_needed: int = MIN_SEEDS
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
             raise ClaimError(f"unknown rule '{self.rule}': valid are {', '.join(RULES)}")
+        if self.seeds_needed < 1:
+            raise ClaimError(f"a claim needs at least one seed, not {self.seeds_needed}")
 
 
 LABELS = Path("results/data_efficiency.csv")
@@ -125,6 +133,7 @@ CLAIMS = (
         f"fcn-mlgsl-k2-all-sam_none-data_{SIZE_DATA_128}",
         f"fcn-imgmse-k16-all-sam_none-data_{SIZE_DATA_128}",
         "not_worse",
+        ONCE,
     ),
     Claim(
         "At 300 px (the paper's size): MLGSL with 2 labels is not worse than ImgMSE with 16",
@@ -132,6 +141,7 @@ CLAIMS = (
         f"fcn-mlgsl-k2-all-sam_none-data_{SIZE_DATA}",
         f"fcn-imgmse-k16-all-sam_none-data_{SIZE_DATA}",
         "not_worse",
+        ONCE,
     ),
     Claim(
         "Collision-free clutter images raise clutter removal",
@@ -223,11 +233,12 @@ def _capped(claim: Claim, rows: Sequence[dict], runs: Path) -> str:
     return ", ".join(capped)
 
 
-def _marked(verdict: dict, capped: str) -> dict:
+def _marked(verdict: dict, claim: Claim, capped: str) -> dict:
     """The verdict with its ``provisional`` and ``capped`` marks (see :func:`decide`)."""
+    verdict = {**verdict, "seeds_needed": claim.seeds_needed}
     if verdict["verdict"] == "undecided":
         return {**verdict, "provisional": "", "capped": ""}
-    provisional = "yes" if int(verdict["seeds"]) < MIN_SEEDS else "no"
+    provisional = "yes" if int(verdict["seeds"]) < claim.seeds_needed else "no"
     return {**verdict, "provisional": provisional, "capped": capped}
 
 
@@ -238,17 +249,18 @@ def _spread(mean: float, sd: float | None) -> str:
 def decide(claim: Claim, rows: Sequence[dict], runs: Path = Path("results/runs")) -> dict:
     """The claim's verdict row from its table's rows (see the module for the rules).
 
-    ``provisional`` is "yes" where the verdict rests on fewer than MIN_SEEDS seeds of both
-    runs, "no" where it rests on enough, and empty for an undecided claim. ``capped``
-    lists the runs (A or B, and the seed) that stopped at their epoch cap, not by patience;
-    empty where none did, where the run folders are not found, and for an undecided claim.
+    ``provisional`` is "yes" where the verdict rests on fewer seeds of both runs than the
+    claim's ``seeds_needed``, "no" where it rests on enough, and empty for an undecided
+    claim. ``capped`` lists the runs (A or B, and the seed) that stopped at their epoch
+    cap, not by patience; empty where none did, where the run folders are not found, and
+    for an undecided claim.
 
     Args:
         claim: The claim.
         rows: Its table's rows (every seed).
         runs: Folder of the experiment's run folders (their simulated tables).
     """
-    return _marked(_decide(claim, rows, runs), _capped(claim, rows, runs))
+    return _marked(_decide(claim, rows, runs), claim, _capped(claim, rows, runs))
 
 
 def _decide(claim: Claim, rows: Sequence[dict], runs: Path) -> dict:
@@ -353,7 +365,8 @@ def claims_table(
 
 
 def _verdict_text(v: dict) -> str:
-    seeds = f", provisional: {v['seeds']} of {MIN_SEEDS} seeds" if v["provisional"] == "yes" else ""
+    needed = v["seeds_needed"]
+    seeds = f", provisional: {v['seeds']} of {needed} seeds" if v["provisional"] == "yes" else ""
     capped = f"; stopped by the epoch cap: {v['capped']}" if v.get("capped") else ""
     return f"{v['verdict']}{seeds} ({v['why']}{capped})"
 
