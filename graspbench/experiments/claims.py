@@ -38,7 +38,8 @@ MATCH_TOP1 = 0.03
 COLLAPSE_FRACTION = 0.5
 """``collapses``: A's mean Top-1 is below this share of B's."""
 MIN_SEEDS = 3
-"""Seeds of both runs a verdict needs to be final; fewer make it provisional."""
+"""Seeds of both runs a claim's verdict needs by default to be final; fewer make it
+provisional."""
 ONCE = 1
 """Seeds a claim checked once by design (the image size) needs."""
 TABLE_COLUMNS = ("run", "seed", "top1")
