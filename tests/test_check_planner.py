@@ -29,8 +29,10 @@ class UnseededPlanner:
     def __init__(self):
         self.rng = np.random.default_rng()
 
+    # A continuous draw: two calls agreeing by chance (1 in 100 with integers(100)) would
+    # let the planner pass the same-seed rule.
     def plan(self, observation, rng):
-        return [Grasp(float(self.rng.integers(100)), 5.0, 0.0, 10.0)]
+        return [Grasp(float(self.rng.uniform(0.0, 100.0)), 5.0, 0.0, 10.0)]
 
 
 class ScribblingPlanner:
