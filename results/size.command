@@ -1,1 +1,1 @@
-graspbench experiment size --data data/size-128 --size-data data/size-300 --seeds 0 --workers 2 --only fcn-mlgsl-k2-all-sam_none-data_size-128,fcn-imgmse-k16-all-sam_none-data_size-128 --table results/size.csv
+graspbench experiment size --data data/size-128 --size-data data/size-300 --seeds 0 --workers 1
