@@ -3,6 +3,7 @@
 import csv
 import json
 import statistics
+from pathlib import Path
 
 import pytest
 
@@ -164,18 +165,47 @@ def test_a_claim_checked_once_is_final_on_one_seed(tmp_path):
         Claim("hand-made", "table.csv", "a", "b", "matches", 0)
 
 
-def test_a_claim_is_read_from_the_table_given_in_place_of_its_own(tmp_path):
-    rows = _rows(tmp_path / "m", "a", [0.2], [[1, 0]]) + _rows(tmp_path / "m", "b", [0.8], [[1, 1]])
-    subset = tmp_path / "subset.csv"
-    with open(subset, "w", newline="") as handle:
+def _write(path, rows):
+    with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
+    return path
+
+
+def test_a_claim_is_read_from_the_table_given_in_place_of_its_own(tmp_path):
+    rows = _rows(tmp_path / "m", "a", [0.2], [[1, 0]]) + _rows(tmp_path / "m", "b", [0.8], [[1, 1]])
+    subset = _write(tmp_path / "subset.csv", rows)
     claim = Claim("hand-made", tmp_path / "whole.csv", "a", "b", "collapses")
     (own,) = claims_table([claim], runs=tmp_path)
     assert own["verdict"] == "undecided" and own["table"] == str(tmp_path / "whole.csv")
     (read,) = claims_table([claim], runs=tmp_path, tables={tmp_path / "whole.csv": subset})
     assert (read["verdict"], read["table"]) == ("reproduced", str(subset))
+
+
+def test_several_tables_are_read_as_one_and_a_seed_in_two_is_refused(tmp_path):
+    # Seeds 0 and 1 of both runs in one table, seed 2 of A alone in another: the claim
+    # rests on the seeds both runs have, whichever table holds them.
+    wins = [[1, 0] * 20] * 3
+    a = _rows(tmp_path, "a", [0.80, 0.81, 0.82], wins)
+    b = _rows(tmp_path, "b", [0.81, 0.80, 0.83], wins)
+    early = _write(tmp_path / "early.csv", a[:2] + b[:2])
+    late = _write(tmp_path / "late.csv", a[2:])
+    claim = _claim("matches")
+    whole = {Path(claim.table): (early, late)}
+    (two,) = claims_table([claim], runs=tmp_path, tables=whole)
+    assert (two["seeds"], two["provisional"]) == (2, "yes")
+    assert two["table"] == f"{early} + {late}"
+    assert two == {**decide(claim, a + b[:2], runs=tmp_path), "table": two["table"]}
+    # B's seed 2 as a third table completes the three seeds.
+    third = _write(tmp_path / "third.csv", b[2:])
+    (three,) = claims_table(
+        [claim], runs=tmp_path, tables={Path(claim.table): (early, late, third)}
+    )
+    assert (three["seeds"], three["provisional"]) == (3, "no")
+    again = _write(tmp_path / "again.csv", a[1:2])
+    with pytest.raises(ClaimError, match=r"^a seed 1 is in both .*early.csv and .*again.csv$"):
+        claims_table([claim], runs=tmp_path, tables={Path(claim.table): (early, again)})
 
 
 def _record(folder, epochs, best_epoch, cap, patience):

@@ -549,6 +549,13 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
         bad = run_cli("experiment", "claims", "--labels-table", table, "--table", verdicts)
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and says in bad.stderr
         assert not verdicts.exists()
+    seed = tmp_path / "seed.csv"
+    seed.write_text("run,seed,top1\nfcn-mlgsl-k2-all-sam_none,0,0.9\n")
+    twice = run_cli(
+        "experiment", "claims", "--labels-table", seed, "--labels-table", seed, "--table", verdicts
+    )
+    assert twice.returncode == 2 and twice.stderr.count("\n") == 1, twice.stderr
+    assert "seed 0 is in both" in twice.stderr and not verdicts.exists()
     elsewhere = run_cli("experiment", "sam", *options, "--labels-table", verdicts)
     assert elsewhere.returncode == 2 and "is for experiment claims" in elsewhere.stderr
     only = run_cli(

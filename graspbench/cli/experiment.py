@@ -108,7 +108,7 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ExperimentError(
             "--status, --only and --executor are for labels, sam, clutter, init and size"
         )
-    if args.labels_table is not None and args.name != "claims":
+    if args.labels_table and args.name != "claims":
         raise ExperimentError("--labels-table is for experiment claims")
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
@@ -198,11 +198,12 @@ def _claims(args, settings, seeds, command) -> tuple[list[dict], Path]:
     from graspbench.experiments.grid import write_rows
 
     table = args.table or claims.CLAIMS_TABLE
-    tables = {}
-    if args.labels_table is not None:
-        if not args.labels_table.is_file():
-            raise ExperimentError(f"--labels-table {args.labels_table} is not a file")
-        tables[claims.LABELS] = args.labels_table
+    tables: dict[Path, tuple[Path, ...]] = {}
+    if args.labels_table:
+        for path in args.labels_table:
+            if not path.is_file():
+                raise ExperimentError(f"--labels-table {path} is not a file")
+        tables[claims.LABELS] = tuple(args.labels_table)
     verdicts = write_rows(
         table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs, tables=tables)
     )
@@ -317,9 +318,11 @@ def register(commands) -> None:
     experiment.add_argument(
         "--labels-table",
         type=Path,
+        action="append",
         help="claims: read the labels claims from this table instead of "
         "results/data_efficiency.csv (e.g. the --only table of the runs they name, while the "
-        "whole grid is unfinished)",
+        "whole grid is unfinished); repeatable: the tables are read as one, and a run's seed "
+        "in two of them is refused",
     )
     experiment.add_argument(
         "--planners",

@@ -337,32 +337,56 @@ def _decide(claim: Claim, rows: Sequence[dict], runs: Path) -> dict:
 def claims_table(
     claims: Sequence[Claim] = CLAIMS,
     runs: Path = Path("results/runs"),
-    tables: Mapping[Path, Path] | None = None,
+    tables: Mapping[Path, Path | Sequence[Path]] | None = None,
 ) -> list[dict]:
     """Every claim's verdict row, each from its own table.
 
     Raises:
-        ClaimError: If a table lacks a column of TABLE_COLUMNS.
+        ClaimError: If a table lacks a column of TABLE_COLUMNS, or if a run's seed (of one
+            initialisation and protocol) is in more than one of the tables read for a claim.
 
     Args:
         claims: The claims.
         runs: Folder of the experiments' run folders.
         tables: Tables read in place of a claim's own (for example the ``--only`` table of
-            the runs the K claims need, while the whole labels grid is unfinished); the
-            verdict row names the table it was read from.
+            the runs the K claims need, while the whole labels grid is unfinished). Several
+            tables are read as one, their rows together (say the seeds done of every run in
+            one and a later seed of some runs in another); the verdict row names the tables
+            it was read from, joined by " + ".
     """
     tables = dict(tables or {})
     verdicts = []
     for claim in claims:
-        table = tables.get(Path(claim.table), Path(claim.table))
-        rows = read_table(table)
-        missing = [column for column in TABLE_COLUMNS if rows and column not in rows[0]]
+        given = tables.get(Path(claim.table), Path(claim.table))
+        read = [Path(given)] if isinstance(given, (str, Path)) else [Path(t) for t in given]
+        rows = _read_tables(read)
+        verdicts.append({**decide(claim, rows, runs), "table": " + ".join(str(t) for t in read)})
+    return verdicts
+
+
+ROW_KEY = ("run", "seed", "init", "sim_protocol", "sim_objects")
+"""What makes a table row one run's one seed: no two tables read as one may share it."""
+
+
+def _read_tables(paths: Sequence[Path]) -> list[dict]:
+    rows: list[dict] = []
+    origin: dict[tuple, Path] = {}
+    for path in paths:
+        read = read_table(path)
+        missing = [column for column in TABLE_COLUMNS if read and column not in read[0]]
         if missing:
             raise ClaimError(
-                f"{table} is not an experiment table: it has no {', '.join(missing)} column"
+                f"{path} is not an experiment table: it has no {', '.join(missing)} column"
             )
-        verdicts.append({**decide(claim, rows, runs), "table": str(table)})
-    return verdicts
+        for row in read:
+            key = tuple(row.get(column, "") for column in ROW_KEY)
+            if key in origin:
+                raise ClaimError(
+                    f"{row['run']} seed {row['seed']} is in both {origin[key]} and {path}"
+                )
+            origin[key] = path
+        rows += read
+    return rows
 
 
 def _verdict_text(v: dict) -> str:
