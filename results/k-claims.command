@@ -1,1 +1,1 @@
-graspbench experiment labels --data data/balanced-5k --workers 2 --seeds 0,1 --only fcn-mlgsl-k2-all-sam_none,fcn-imgmse-k2-all-sam_none,fcn-mlgsl-k16-all-sam_none,fcn-imgmse-k16-all-sam_none --table results/k-claims.csv
+graspbench experiment labels --data data/balanced-5k --workers 2 --seeds 0,1,2 --only fcn-mlgsl-k2-all-sam_none,fcn-imgmse-k2-all-sam_none,fcn-mlgsl-k16-all-sam_none,fcn-imgmse-k16-all-sam_none --table results/k-claims.csv
