@@ -7,6 +7,7 @@ import pytest
 from conftest import ISOLATED, tiny_experiment
 
 from graspbench.dataset.generate import generate_dataset
+from graspbench.experiments.claims import LABELS
 from graspbench.experiments.grid import (
     RESULT,
     ROW_COLUMNS,
@@ -493,6 +494,34 @@ def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_ru
     assert not runs.exists()
 
 
+def test_claims_read_the_clutter_claim_from_the_table_given(run_cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no default tables here: the claims given none are undecided
+    clutter, verdicts = tmp_path / "clutter.csv", tmp_path / "verdicts.csv"
+    clutter.write_text(
+        "run,seed,top1,sim_protocol\n"
+        "fcn-mlgsl-k2-all-sam_none-data_clutter-500,0,0.4,clutter\n"
+        "fcn-mlgsl-k2-n450-sam_none,0,0.8,clutter\n"
+    )
+    read = run_cli("experiment", "claims", "--clutter-table", clutter, "--table", verdicts)
+    assert read.returncode == 0, read.stderr
+    with open(verdicts, newline="") as handle:
+        rows = {row["claim"]: row for row in csv.DictReader(handle)}
+    from_clutter = rows["Collision-free clutter images raise clutter removal"]
+    assert from_clutter["table"] == str(clutter)
+    assert (from_clutter["a_top1"], from_clutter["b_top1"]) == ("0.400", "0.800")
+    assert rows["MLGSL with 2 labels per image matches 16"]["table"] == str(LABELS)
+    absent = run_cli("experiment", "claims", "--clutter-table", tmp_path / "no.csv")
+    assert absent.returncode == 2 and "--clutter-table" in absent.stderr
+    assert absent.stderr.count("\n") == 1
+    no_protocol = tmp_path / "no_protocol.csv"
+    no_protocol.write_text("run,seed,top1\nfcn-mlgsl-k2-n450-sam_none,0,0.8\n")
+    bad = run_cli("experiment", "claims", "--clutter-table", no_protocol, "--table", verdicts)
+    assert bad.returncode == 2 and "it has no sim_protocol column" in bad.stderr
+    assert bad.stderr.count("\n") == 1
+    elsewhere = run_cli("experiment", "labels", "--data", tmp_path, "--clutter-table", clutter)
+    assert elsewhere.returncode == 2 and "is for experiment claims" in elsewhere.stderr
+
+
 def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     tmp_path, small_dataset, run_cli
 ):
@@ -550,7 +579,7 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and says in bad.stderr
         assert not verdicts.exists()
     seed = tmp_path / "seed.csv"
-    seed.write_text("run,seed,top1\nfcn-mlgsl-k2-all-sam_none,0,0.9\n")
+    seed.write_text("run,seed,top1,sim_protocol\nfcn-mlgsl-k2-all-sam_none,0,0.9,isolated\n")
     twice = run_cli(
         "experiment", "claims", "--labels-table", seed, "--labels-table", seed, "--table", verdicts
     )

@@ -38,6 +38,8 @@ SETTINGS_FIELDS = (
 )
 """The ``ExperimentSettings`` fields declared from the dataclass; the others need a rule
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
+CLAIMS_TABLE_OPTIONS = {"--labels-table": "labels_table", "--clutter-table": "clutter_table"}
+"""``experiment claims``' options that replace a default table, and their attributes."""
 SETTINGS_FLAGS = {
     "physical_images": Flag(minimum=0),
     "scale_images": Flag(
@@ -108,8 +110,9 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ExperimentError(
             "--status, --only and --executor are for labels, sam, clutter, init and size"
         )
-    if args.labels_table and args.name != "claims":
-        raise ExperimentError("--labels-table is for experiment claims")
+    for flag, dest in CLAIMS_TABLE_OPTIONS.items():
+        if getattr(args, dest) and args.name != "claims":
+            raise ExperimentError(f"{flag} is for experiment claims")
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
     command = "graspbench " + " ".join(args.argv)
@@ -199,11 +202,14 @@ def _claims(args, settings, seeds, command) -> tuple[list[dict], Path]:
 
     table = args.table or claims.CLAIMS_TABLE
     tables: dict[Path, tuple[Path, ...]] = {}
-    if args.labels_table:
-        for path in args.labels_table:
+    defaults = {"labels_table": claims.LABELS, "clutter_table": claims.CLUTTER}
+    for flag, dest in CLAIMS_TABLE_OPTIONS.items():
+        given = getattr(args, dest)
+        for path in given or ():
             if not path.is_file():
-                raise ExperimentError(f"--labels-table {path} is not a file")
-        tables[claims.LABELS] = tuple(args.labels_table)
+                raise ExperimentError(f"{flag} {path} is not a file")
+        if given:
+            tables[defaults[dest]] = tuple(given)
     verdicts = write_rows(
         table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs, tables=tables)
     )
@@ -323,6 +329,14 @@ def register(commands) -> None:
         "results/data_efficiency.csv (e.g. the --only table of the runs they name, while the "
         "whole grid is unfinished); repeatable: the tables are read as one, and a run's seed "
         "in two of them is refused",
+    )
+    experiment.add_argument(
+        "--clutter-table",
+        type=Path,
+        action="append",
+        help="claims: read the clutter-data claim from this table instead of "
+        "results/clutter_ablation.csv (e.g. an experiment clutter table under other settings); "
+        "repeatable, read as --labels-table is",
     )
     experiment.add_argument(
         "--planners",

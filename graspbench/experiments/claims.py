@@ -42,8 +42,8 @@ MIN_SEEDS = 3
 provisional."""
 ONCE = 1
 """Seeds a claim checked once by design (the image size) needs."""
-TABLE_COLUMNS = ("run", "seed", "top1")
-"""Columns of an experiment table that every rule reads."""
+TABLE_COLUMNS = ("run", "seed", "top1", "sim_protocol")
+"""Columns of an experiment table that every rule reads (the protocol finds a run's folder)."""
 RULES = ("matches", "not_worse", "collapses", "better")
 SUMMARY_METRICS = ("top1", "top5", "physical_top1", "sim_success_rate", "sim_removal_rate")
 """Columns summarised over seeds: mean and sample standard deviation."""
