@@ -38,8 +38,9 @@ SETTINGS_FIELDS = (
 )
 """The ``ExperimentSettings`` fields declared from the dataclass; the others need a rule
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
-CLAIMS_TABLE_OPTIONS = {"--labels-table": "labels_table", "--clutter-table": "clutter_table"}
-"""``experiment claims``' options that replace a default table, and their attributes."""
+CLAIMS_TABLE_OPTIONS = {"--labels-table": "LABELS", "--clutter-table": "CLUTTER"}
+"""``experiment claims``' options that replace a default table: the table's name in
+``experiments.claims``."""
 SETTINGS_FLAGS = {
     "physical_images": Flag(minimum=0),
     "scale_images": Flag(
@@ -110,8 +111,8 @@ def _experiment(args: argparse.Namespace) -> int:
         raise ExperimentError(
             "--status, --only and --executor are for labels, sam, clutter, init and size"
         )
-    for flag, dest in CLAIMS_TABLE_OPTIONS.items():
-        if getattr(args, dest) and args.name != "claims":
+    for flag in CLAIMS_TABLE_OPTIONS:
+        if _given(args, flag) and args.name != "claims":
             raise ExperimentError(f"{flag} is for experiment claims")
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
@@ -196,20 +197,24 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
     return run
 
 
+def _given(args: argparse.Namespace, flag: str) -> list[Path] | None:
+    """The tables given with a repeatable ``flag`` (argparse's attribute of its name)."""
+    return getattr(args, flag[2:].replace("-", "_"))
+
+
 def _claims(args, settings, seeds, command) -> tuple[list[dict], Path]:
     from graspbench.experiments import claims, paper
     from graspbench.experiments.grid import write_rows
 
     table = args.table or claims.CLAIMS_TABLE
     tables: dict[Path, tuple[Path, ...]] = {}
-    defaults = {"labels_table": claims.LABELS, "clutter_table": claims.CLUTTER}
-    for flag, dest in CLAIMS_TABLE_OPTIONS.items():
-        given = getattr(args, dest)
+    for flag, default in CLAIMS_TABLE_OPTIONS.items():
+        given = _given(args, flag)
         for path in given or ():
             if not path.is_file():
                 raise ExperimentError(f"{flag} {path} is not a file")
         if given:
-            tables[defaults[dest]] = tuple(given)
+            tables[getattr(claims, default)] = tuple(given)
     verdicts = write_rows(
         table, claims.VERDICT_COLUMNS, claims.claims_table(runs=settings.runs, tables=tables)
     )
