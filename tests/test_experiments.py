@@ -34,6 +34,7 @@ from graspbench.experiments.paper import (
 )
 from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
 from graspbench.experiments.planners import planner_table
+from graspbench.protocols.compare import first_difference
 from graspbench.protocols.runner import units_of
 from graspbench.protocols.spec import load_protocol
 
@@ -408,6 +409,70 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
     ]
 
 
+def test_an_evaluation_interrupted_in_its_protocol_run_resumes_to_identical_tables(
+    tmp_path, small_dataset, monkeypatch
+):
+    import json
+
+    import graspbench.experiments.grid as grid
+    import graspbench.protocols.runner as runner
+
+    reference = _settings(small_dataset, tmp_path / "whole")
+    whole = next(run_grid(SPECS[:1], reference, progress=False))
+    settings = _settings(small_dataset, tmp_path / "runs")
+    folder = run_folder(SPECS[0], settings)
+    results, choose = runner._results, grid.choose_width_scale
+
+    def cut_off(*args, **kwargs):  # the interruption: after the protocol's first unit
+        yield next(results(*args, **kwargs))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "_results", cut_off)
+    with pytest.raises(KeyboardInterrupt):
+        next(run_grid(SPECS[:1], settings, progress=False))
+    assert not (folder / RESULT).exists()
+    saved = json.loads((folder / grid.EVALUATION).read_text())
+    assert {"scores", "by_scale", "physical"} <= set(saved) and saved["seconds"] > 0
+    assert {r["round"] for r in _read(folder / grid.SIM_PARTIAL / "trials.csv")} == {"0"}
+
+    def chosen_again(*args, **kwargs):
+        raise AssertionError("the width scale was chosen again")
+
+    units = []
+
+    def rest(protocol, planner, todo, *args, **kwargs):
+        units.extend(unit.index for unit in todo)
+        return results(protocol, planner, todo, *args, **kwargs)
+
+    monkeypatch.setattr(grid, "choose_width_scale", chosen_again)
+    monkeypatch.setattr(runner, "_results", rest)
+    resumed = next(run_grid(SPECS[:1], settings, progress=False))
+    trials = _read(run_folder(SPECS[0], reference) / "sim" / "trials.csv")
+    count = len({row["round"] for row in trials})
+    assert count > 1 and units == list(range(1, count))  # the first one was kept
+    assert _without_timing([resumed]) == _without_timing([whole])
+    assert not (folder / grid.EVALUATION).exists() and not (folder / grid.SIM_PARTIAL).exists()
+    sims = (folder / "sim", run_folder(SPECS[0], reference) / "sim")
+    assert first_difference(*sims) is None
+    for name in ("summary.csv", "per_object.csv"):
+        mine, theirs = (
+            [{k: v for k, v in row.items() if "_ms" not in k} for row in rows]
+            for rows in (_read(sim / name) for sim in sims)
+        )
+        assert mine == theirs
+    # A protocol run of another width scale is not continued but made afresh.
+    (folder / RESULT).unlink()
+    (folder / "sim").rename(folder / grid.SIM_PARTIAL)
+    config = json.loads((folder / grid.SIM_PARTIAL / "config.json").read_text())
+    config["planner_options"]["width_scale"] = 9.0
+    (folder / grid.SIM_PARTIAL / "config.json").write_text(json.dumps(config))
+    units.clear()
+    monkeypatch.setattr(grid, "choose_width_scale", choose)
+    again = next(run_grid(SPECS[:1], settings, progress=False))
+    assert units == list(range(count))
+    assert _without_timing([again]) == _without_timing([whole])
+
+
 def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_path, small_dataset):
     import json
     import shutil
@@ -537,9 +602,15 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     assert [(s.run, s.seed, s.state) for s in statuses] == [
         (SPECS[0].name, 0, "done"),
         (SPECS[1].name, 0, "not started"),
-        (SPECS[0].name, 1, "training"),
+        (SPECS[0].name, 1, "evaluating"),
         (SPECS[1].name, 1, "not started"),
     ]
+    # Cut off after its first epoch of two, it is still training.
+    log_file = run_folder(SPECS[0], replace(settings, seed=1)) / "model.csv"
+    whole_log = log_file.read_text()
+    log_file.write_text("".join(whole_log.splitlines(keepends=True)[:2]))
+    assert [s.state for s in grid_status(SPECS[:1], settings, seeds=[1])] == ["training"]
+    log_file.write_text(whole_log)
     done, training = statuses[0], statuses[2]
     row = _read(tmp_path / "one.csv")[0]
     assert done.epochs == int(row["epochs"]) and done.val_top1 == pytest.approx(float(row["top1"]))
@@ -556,7 +627,8 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
         status_markdown(statuses)
         .splitlines()[-1]
         .startswith(
-            "4 runs: 1 done, 1 training, 2 not started; 1 of the done stopped by the epoch cap; "
+            "4 runs: 1 done, 1 evaluating, 0 training, 2 not started; 1 of the done stopped "
+            "by the epoch cap; "
         )
     )
 

@@ -305,9 +305,10 @@ def register(commands) -> None:
         "--status",
         action="store_true",
         help="labels, sam, clutter, init, size: print how far each run of the table (every seed) "
-        "has got, as its folder says: done, training (epochs so far, best validation Top-1) "
-        "or not started, with the CPU hours recorded (whether a done run's settings match is "
-        "checked when the experiment runs); trains and writes nothing",
+        "has got, as its folder says: done, evaluating (trained, its evaluation unfinished), "
+        "training (epochs so far, best validation Top-1) or not started, with the CPU hours "
+        "recorded (whether a done run's settings match is checked when the experiment runs); "
+        "trains and writes nothing",
     )
     experiment.add_argument(
         "--subset-images",

@@ -6,9 +6,11 @@ number of workers; only ``train_seconds`` and ``run_seconds`` are timings. Each 
 ``result.json`` in its folder; a later command with the same settings reuses it instead of
 training again, which is how an interrupted experiment resumes and how tables share runs. A
 run interrupted while training continues from its last finished epoch (the training state
-that ``graspbench train`` saves beside the checkpoint), so a long grid loses at most one
-epoch of training per interruption, and the evaluation of the run it interrupted, which
-is done again.
+that ``graspbench train`` saves beside the checkpoint), and one interrupted while evaluated
+continues its evaluation: the offline and physical scores measured so far are kept in
+``.evaluation.json`` and the protocol run in ``.sim.partial`` resumes from its last finished
+unit, both for as long as the checkpoint and the evaluation settings are the same. A long
+grid loses at most one epoch of training, or one evaluation stage, per interruption.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -50,11 +53,19 @@ from graspbench.parallel import (
     ordered_map,
 )
 
+if TYPE_CHECKING:
+    from graspbench.learning.evaluate import Physical, TopK
+
 RESULT = "result.json"
 """A finished run's record (its key and its table row), written last and atomically."""
 CHECKPOINT = "model.pt"
 SIM_FOLDER = "sim"
 """The protocol run's tables inside a run folder."""
+EVALUATION = ".evaluation.json"
+"""What an unfinished evaluation has measured so far (see :func:`evaluate_offline`); it goes
+once the run's record is written."""
+SIM_PARTIAL = f".{SIM_FOLDER}.partial"
+"""The protocol run of an unfinished evaluation, moved to ``SIM_FOLDER`` when it ends."""
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 10.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`). They reach the gripper's full opening (10 opens it fully for
@@ -120,8 +131,9 @@ share of the ``scale_images`` validation images whose best grasp succeeded at th
 interval, removal rate (clutter-type protocols only) and share of attempts without a collision;
 ``train_seconds`` is the whole training (every sitting of it) and ``run_seconds`` the whole run
 (training, evaluations and the protocol; one CPU thread throughout, so a table's compute is the
-sum of its runs' ``run_seconds``; a run evaluated again counts its latest evaluation only), the
-only timings; ``folder`` the run's folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
+sum of its runs' ``run_seconds``; a run evaluated again counts its latest evaluation only, and
+a protocol run continued after an interruption the sitting that finished it), the only
+timings; ``folder`` the run's folder (checkpoint, epoch log, simulated tables in ``sim/``)."""
 
 
 class ExperimentError(GraspbenchError, ValueError):
@@ -315,9 +327,8 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     """Train, evaluate and simulate one run; write its ``result.json``; return its row."""
     from graspbench.learning.checkpoint import load_checkpoint
     from graspbench.learning.data import GraspDataset
-    from graspbench.learning.evaluate import PHYSICAL_SAMPLES, physical_scores, top_k
     from graspbench.learning.train import ResumeError, train
-    from graspbench.protocols.runner import run_protocol
+    from graspbench.protocols.runner import RunError, run_protocol
     from graspbench.protocols.spec import load_protocol
 
     spec, settings, data_hash = job
@@ -348,37 +359,24 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         train_seconds = trained.meta["total_seconds"]
     trained_at = time.perf_counter()
     model, meta = load_checkpoint(checkpoint)
-    q_activation = meta["q_activation"]
     val = GraspDataset(data, "val", labels_per_image=None)
-    scores = top_k(model, q_activation, val)
-    scale, by_scale = choose_width_scale(
-        model, q_activation, val, settings.scale_images, settings.widths
-    )
-    physical = physical_scores(
-        model,
-        q_activation,
-        val,
-        samples=PHYSICAL_SAMPLES,
-        seed=settings.seed,
-        images=settings.physical_images,
-        width_scale=scale,
-    )
+    offline = evaluate_offline(model, meta["q_activation"], val, settings, data_hash, folder)
     # The network sees the protocol's images at the size it was trained on.
     protocol = load_protocol(settings.protocol).with_overrides(
         objects=settings.objects, image_size=int(meta["image_size"])
     )
     # Beside the protocol tables of an earlier evaluation, which stay until the record goes.
-    sim_partial = folder / f".{SIM_FOLDER}.partial"
-    shutil.rmtree(sim_partial, ignore_errors=True)
-    summary_path = run_protocol(
-        protocol,
-        "learned",
-        sim_partial,
-        workers=1,
-        overwrite=True,
-        progress=False,
-        planner_options={"model": str(checkpoint), "width_scale": scale},
-    )
+    sim_partial = folder / SIM_PARTIAL
+    options = {"model": str(checkpoint), "width_scale": offline.width_scale}
+    try:  # an interrupted protocol run of this checkpoint and scale goes on
+        summary_path = run_protocol(
+            protocol, "learned", sim_partial, resume=True, progress=False, planner_options=options
+        )
+    except RunError:  # it holds another evaluation's units (or another platform's)
+        shutil.rmtree(sim_partial, ignore_errors=True)
+        summary_path = run_protocol(
+            protocol, "learned", sim_partial, progress=False, planner_options=options
+        )
     with open(summary_path, newline="") as handle:
         sim = next(csv.DictReader(handle))
     row = {
@@ -392,16 +390,16 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "seed": settings.seed,
         "init": settings.init,
         "best_epoch": meta["metrics"]["epoch"],
-        "top1": scores.top1,
-        "top5": scores.top5,
-        "width_mae_px": scores.width_mae_px,
-        "angle_mae_deg": scores.angle_mae_deg,
-        "accuracy": physical.accuracy,
-        "recall": physical.recall,
-        "precision": physical.precision,
-        "physical_images": physical.images,
-        "width_scale": scale,
-        "physical_top1": by_scale[scale],
+        "top1": offline.scores.top1,
+        "top5": offline.scores.top5,
+        "width_mae_px": offline.scores.width_mae_px,
+        "angle_mae_deg": offline.scores.angle_mae_deg,
+        "accuracy": offline.physical.accuracy,
+        "recall": offline.physical.recall,
+        "precision": offline.physical.precision,
+        "physical_images": offline.physical.images,
+        "width_scale": offline.width_scale,
+        "physical_top1": offline.by_scale[offline.width_scale],
         "sim_protocol": protocol.name,
         "sim_objects": protocol.objects,
         "sim_attempts": int(sim["attempts"]),
@@ -412,13 +410,13 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         "sim_removal_rate": float(sim["removal_rate"]) if sim["removal_rate"] else None,
         "sim_collision_free_ratio": float(sim["collision_free_ratio"]),
         "train_seconds": train_seconds,
-        # Training's earlier sittings count; the evaluations of this one follow it.
-        "run_seconds": train_seconds + time.perf_counter() - trained_at,
+        # Training's earlier sittings count, and the evaluation stages of earlier sittings.
+        "run_seconds": train_seconds + offline.earlier_seconds + time.perf_counter() - trained_at,
     }
     record = {
         "key": run_key(spec, settings, data_hash),
         "row": row,
-        "physical_top1_by_width_scale": {str(s): r for s, r in by_scale.items()},
+        "physical_top1_by_width_scale": {str(s): r for s, r in offline.by_scale.items()},
     }
     if previous is not None:  # what else it said of the training (``continued_from``) holds
         record.update({k: v for k, v in previous.items() if k not in record})
@@ -426,7 +424,106 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     shutil.rmtree(folder / SIM_FOLDER, ignore_errors=True)
     sim_partial.rename(folder / SIM_FOLDER)
     write_text_atomically(folder / RESULT, json.dumps(record, indent=2) + "\n")
+    (folder / EVALUATION).unlink(missing_ok=True)
     return row
+
+
+@dataclass(frozen=True)
+class OfflineEvaluation:
+    """A run's scores on its validation images, before its protocol run.
+
+    Attributes:
+        scores: Top-1, Top-5 and the regression errors on every validation image.
+        width_scale: The width scale chosen (:func:`choose_width_scale`).
+        by_scale: The physical Top-1 (a fraction) at each width scale tried.
+        physical: Accuracy, recall and precision of uniform grasps at ``width_scale``.
+        earlier_seconds: What the stages read from ``EVALUATION`` took in earlier sittings
+            (0 where this sitting measured them all).
+    """
+
+    scores: TopK
+    width_scale: float
+    by_scale: dict[float, float]
+    physical: Physical
+    earlier_seconds: float = 0.0
+
+
+def evaluation_key(settings: ExperimentSettings, data_hash: str, checkpoint: Path) -> dict:
+    """What a run's offline evaluation depends on: the checkpoint's bytes, data and settings."""
+    import hashlib
+
+    return {
+        "checkpoint_sha256": hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest(),
+        "data_hash": data_hash,
+        "seed": settings.seed,
+        "physical_images": settings.physical_images,
+        "scale_images": settings.scale_images,
+        "widths": list(settings.widths),
+    }
+
+
+def evaluate_offline(
+    model, q_activation: str, val, settings: ExperimentSettings, data_hash: str, folder: Path
+) -> OfflineEvaluation:
+    """Score a run's checkpoint on ``val``: Top-k, the width scale, the physical scores.
+
+    Each stage's result is saved in ``folder``'s ``EVALUATION`` as soon as it is measured,
+    and a later call with the same :func:`evaluation_key` reads it instead of measuring it
+    again (the width-scale choice executes every scale on the validation images: minutes).
+    A file of another key (another checkpoint or evaluation setting) is measured afresh.
+    """
+    from graspbench.learning.evaluate import (
+        PHYSICAL_SAMPLES,
+        Physical,
+        TopK,
+        physical_scores,
+        top_k,
+    )
+
+    started = time.perf_counter()
+    path = Path(folder) / EVALUATION
+    key = evaluation_key(settings, data_hash, Path(folder) / CHECKPOINT)
+    saved = _saved_evaluation(path, key)
+    earlier = float(saved.get("seconds", 0.0))
+
+    def save(**stage) -> None:
+        saved.update(stage, key=key, seconds=earlier + time.perf_counter() - started)
+        write_text_atomically(path, json.dumps(saved, indent=2) + "\n")
+
+    if "scores" not in saved:
+        save(scores=asdict(top_k(model, q_activation, val)))
+    if "by_scale" not in saved:
+        scale, by_scale = choose_width_scale(
+            model, q_activation, val, settings.scale_images, settings.widths
+        )
+        save(width_scale=scale, by_scale={str(s): r for s, r in by_scale.items()})
+    if "physical" not in saved:
+        physical = physical_scores(
+            model,
+            q_activation,
+            val,
+            samples=PHYSICAL_SAMPLES,
+            seed=settings.seed,
+            images=settings.physical_images,
+            width_scale=float(saved["width_scale"]),
+        )
+        save(physical=asdict(physical))
+    return OfflineEvaluation(
+        scores=TopK(**saved["scores"]),
+        width_scale=float(saved["width_scale"]),
+        by_scale={float(s): float(r) for s, r in saved["by_scale"].items()},
+        physical=Physical(**saved["physical"]),
+        earlier_seconds=earlier,
+    )
+
+
+def _saved_evaluation(path: Path, key: dict) -> dict:
+    """The stages saved in ``path`` under ``key`` (empty: none, unreadable or another key)."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return saved if isinstance(saved, dict) and saved.get("key") == key else {}
 
 
 CONTINUED_FILES = (CHECKPOINT, log_path(Path(CHECKPOINT)).name, state_path(Path(CHECKPOINT)).name)
@@ -619,8 +716,9 @@ def folder_stopped_by(folder: Path) -> str | None:
         return None
 
 
-RUN_STATES = ("done", "training", "not started")
-"""What :func:`run_status` says of a run: finished (its ``result.json``), cut off with a
+RUN_STATES = ("done", "evaluating", "training", "not started")
+"""What :func:`run_status` says of a run: finished (its ``result.json``), trained but not yet
+evaluated to the end (its epoch log meets the stopping rule), cut off while training with a
 saved training state or epoch log (it resumes from there), or never begun."""
 
 
@@ -686,8 +784,10 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
                 rows = list(csv.DictReader(handle))
         started = bool(rows) or state_path(folder / CHECKPOINT).is_file()
         bests = [row for row in rows if row.get("best") == "1"]
-        state, epochs = RUN_STATES[1] if started else RUN_STATES[2], len(rows)
+        epochs = len(rows)
         best = int(bests[-1]["epoch"]) if bests else None
+        trained = best is not None and stopped_by(epochs, best, settings.epochs, settings.patience)
+        state = RUN_STATES[1] if trained else RUN_STATES[2] if started else RUN_STATES[3]
         top1 = float(bests[-1]["val_top1"]) if bests else None
         seconds = float(rows[-1]["seconds"]) if rows else 0.0
     return RunStatus(
