@@ -409,34 +409,32 @@ def test_a_run_interrupted_while_training_continues_from_its_last_epoch(tmp_path
     ]
 
 
-def test_an_evaluation_interrupted_in_its_protocol_run_resumes_to_identical_tables(
+def test_an_interrupted_evaluation_resumes_from_its_last_stage_to_identical_tables(
     tmp_path, small_dataset, monkeypatch
 ):
     import json
 
     import graspbench.experiments.grid as grid
+    import graspbench.learning.evaluate as evaluate
     import graspbench.protocols.runner as runner
 
     reference = _settings(small_dataset, tmp_path / "whole")
     whole = next(run_grid(SPECS[:1], reference, progress=False))
     settings = _settings(small_dataset, tmp_path / "runs")
     folder = run_folder(SPECS[0], settings)
-    results, choose = runner._results, grid.choose_width_scale
+    results, physical_scores = runner._results, evaluate.physical_scores
 
-    def cut_off(*args, **kwargs):  # the interruption: after the protocol's first unit
+    def measured_again(*args, **kwargs):
+        raise AssertionError("a stage saved in .evaluation.json was measured again")
+
+    def interrupted_physical(*args, samples=evaluate.PHYSICAL_SAMPLES, **kwargs):
+        if samples:  # the physical stage, after the width-scale choice (samples=0)
+            raise KeyboardInterrupt
+        return physical_scores(*args, samples=samples, **kwargs)
+
+    def cut_off(*args, **kwargs):  # after the protocol's first unit
         yield next(results(*args, **kwargs))
         raise KeyboardInterrupt
-
-    monkeypatch.setattr(runner, "_results", cut_off)
-    with pytest.raises(KeyboardInterrupt):
-        next(run_grid(SPECS[:1], settings, progress=False))
-    assert not (folder / RESULT).exists()
-    saved = json.loads((folder / grid.EVALUATION).read_text())
-    assert {"scores", "by_scale", "physical"} <= set(saved) and saved["seconds"] > 0
-    assert {r["round"] for r in _read(folder / grid.SIM_PARTIAL / "trials.csv")} == {"0"}
-
-    def chosen_again(*args, **kwargs):
-        raise AssertionError("the width scale was chosen again")
 
     units = []
 
@@ -444,13 +442,40 @@ def test_an_evaluation_interrupted_in_its_protocol_run_resumes_to_identical_tabl
         units.extend(unit.index for unit in todo)
         return results(protocol, planner, todo, *args, **kwargs)
 
-    monkeypatch.setattr(grid, "choose_width_scale", chosen_again)
+    def failing(*args, **kwargs):
+        raise runner.RunError("a unit failed")
+
+    # Interrupted in its physical stage: Top-k and the width scale are kept.
+    monkeypatch.setattr(evaluate, "physical_scores", interrupted_physical)
+    with pytest.raises(KeyboardInterrupt):
+        next(run_grid(SPECS[:1], settings, progress=False))
+    assert not (folder / RESULT).exists()
+    saved = json.loads((folder / grid.EVALUATION).read_text())
+    assert {"scores", "by_scale"} <= set(saved) and "physical" not in saved
+    assert [s.state for s in grid_status(SPECS[:1], settings, seeds=[0])] == ["evaluating"]
+    # Then in its protocol run, after the first unit.
+    monkeypatch.setattr(evaluate, "physical_scores", physical_scores)
+    monkeypatch.setattr(evaluate, "top_k", measured_again)
+    monkeypatch.setattr(grid, "choose_width_scale", measured_again)
+    monkeypatch.setattr(runner, "_results", cut_off)
+    with pytest.raises(KeyboardInterrupt):
+        next(run_grid(SPECS[:1], settings, progress=False))
+    saved = json.loads((folder / grid.EVALUATION).read_text())
+    assert "physical" in saved and saved["seconds"] > 0
+    assert {r["round"] for r in _read(folder / grid.SIM_PARTIAL / "trials.csv")} == {"0"}
+    # A unit that fails is an error, and what was run stays.
+    monkeypatch.setattr(runner, "_results", failing)
+    with pytest.raises(runner.RunError, match="a unit failed"):
+        next(run_grid(SPECS[:1], settings, progress=False))
+    assert {r["round"] for r in _read(folder / grid.SIM_PARTIAL / "trials.csv")} == {"0"}
+    # Nothing saved is measured again; the protocol run goes on from its second unit.
+    monkeypatch.setattr(evaluate, "physical_scores", measured_again)
     monkeypatch.setattr(runner, "_results", rest)
     resumed = next(run_grid(SPECS[:1], settings, progress=False))
-    trials = _read(run_folder(SPECS[0], reference) / "sim" / "trials.csv")
-    count = len({row["round"] for row in trials})
-    assert count > 1 and units == list(range(1, count))  # the first one was kept
+    count = len({row["round"] for row in _read(run_folder(SPECS[0], reference) / "sim/trials.csv")})
+    assert count > 1 and units == list(range(1, count))
     assert _without_timing([resumed]) == _without_timing([whole])
+    assert resumed["run_seconds"] >= resumed["train_seconds"] + saved["seconds"]
     assert not (folder / grid.EVALUATION).exists() and not (folder / grid.SIM_PARTIAL).exists()
     sims = (folder / "sim", run_folder(SPECS[0], reference) / "sim")
     assert first_difference(*sims) is None
@@ -460,14 +485,19 @@ def test_an_evaluation_interrupted_in_its_protocol_run_resumes_to_identical_tabl
             for rows in (_read(sim / name) for sim in sims)
         )
         assert mine == theirs
-    # A protocol run of another width scale is not continued but made afresh.
+    # Saved stages of another checkpoint are measured afresh, and a protocol run of another
+    # width scale is made afresh.
+    monkeypatch.undo()
+    stale = {**saved, "key": {**saved["key"], "checkpoint_sha256": "0" * 64}}
+    stale["scores"] = {**saved["scores"], "top1": 2.0}
+    (folder / grid.EVALUATION).write_text(json.dumps(stale))
     (folder / RESULT).unlink()
     (folder / "sim").rename(folder / grid.SIM_PARTIAL)
     config = json.loads((folder / grid.SIM_PARTIAL / "config.json").read_text())
     config["planner_options"]["width_scale"] = 9.0
     (folder / grid.SIM_PARTIAL / "config.json").write_text(json.dumps(config))
     units.clear()
-    monkeypatch.setattr(grid, "choose_width_scale", choose)
+    monkeypatch.setattr(runner, "_results", rest)
     again = next(run_grid(SPECS[:1], settings, progress=False))
     assert units == list(range(count))
     assert _without_timing([again]) == _without_timing([whole])
@@ -587,7 +617,7 @@ def test_claims_read_the_clutter_claim_from_the_table_given(run_cli, tmp_path, m
     assert elsewhere.returncode == 2 and "is for experiment claims" in elsewhere.stderr
 
 
-def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
+def test_status_tells_done_evaluating_training_and_not_started_runs_and_only_selects_runs(
     tmp_path, small_dataset, run_cli
 ):
     settings = _settings(small_dataset, tmp_path / "runs", epochs=2)
@@ -609,20 +639,22 @@ def test_status_tells_done_training_and_not_started_runs_and_only_selects_runs(
     log_file = run_folder(SPECS[0], replace(settings, seed=1)) / "model.csv"
     whole_log = log_file.read_text()
     log_file.write_text("".join(whole_log.splitlines(keepends=True)[:2]))
-    assert [s.state for s in grid_status(SPECS[:1], settings, seeds=[1])] == ["training"]
+    (cut,) = grid_status(SPECS[:1], settings, seeds=[1])
+    assert (cut.state, cut.stopped) == ("training", None)
     log_file.write_text(whole_log)
-    done, training = statuses[0], statuses[2]
+    done, evaluating = statuses[0], statuses[2]
     row = _read(tmp_path / "one.csv")[0]
     assert done.epochs == int(row["epochs"]) and done.val_top1 == pytest.approx(float(row["top1"]))
     assert done.sim == (int(row["sim_successes"]), int(row["sim_attempts"]))
-    # Two epochs, no patience rule met in two: the cap stopped it; a cut-off run has no reason.
-    assert (done.stopped, statuses[2].stopped) == ("cap", None)
+    # Two epochs, no patience rule met in two: the cap stopped both (the status line counts
+    # the done ones only).
+    assert (done.stopped, evaluating.stopped) == ("cap", "cap")
     assert statuses[2].sim is None and f"| {done.sim[0]}/{done.sim[1]} |" in status_markdown(
         statuses
     )
     log = _read(run_folder(SPECS[0], replace(settings, seed=1)) / "model.csv")
-    assert training.epochs == len(log) and training.seconds == float(log[-1]["seconds"])
-    assert training.best_epoch == max(int(r["epoch"]) for r in log if r["best"] == "1")
+    assert evaluating.epochs == len(log) and evaluating.seconds == float(log[-1]["seconds"])
+    assert evaluating.best_epoch == max(int(r["epoch"]) for r in log if r["best"] == "1")
     assert (
         status_markdown(statuses)
         .splitlines()[-1]

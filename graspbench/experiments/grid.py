@@ -8,9 +8,10 @@ training again, which is how an interrupted experiment resumes and how tables sh
 run interrupted while training continues from its last finished epoch (the training state
 that ``graspbench train`` saves beside the checkpoint), and one interrupted while evaluated
 continues its evaluation: the offline and physical scores measured so far are kept in
-``.evaluation.json`` and the protocol run in ``.sim.partial`` resumes from its last finished
-unit, both for as long as the checkpoint and the evaluation settings are the same. A long
-grid loses at most one epoch of training, or one evaluation stage, per interruption.
+``.evaluation.json`` (reused for the same checkpoint bytes and evaluation settings) and the
+protocol run in ``.sim.partial`` resumes from its last finished unit (for the same
+protocol, checkpoint path and bytes, width scale and platform; otherwise it is made afresh).
+A long grid loses at most one epoch of training, or one evaluation stage, per interruption.
 """
 
 from __future__ import annotations
@@ -328,7 +329,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     from graspbench.learning.checkpoint import load_checkpoint
     from graspbench.learning.data import GraspDataset
     from graspbench.learning.train import ResumeError, train
-    from graspbench.protocols.runner import RunError, run_protocol
+    from graspbench.protocols.runner import ResumeRefused, run_protocol
     from graspbench.protocols.spec import load_protocol
 
     spec, settings, data_hash = job
@@ -372,7 +373,7 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
         summary_path = run_protocol(
             protocol, "learned", sim_partial, resume=True, progress=False, planner_options=options
         )
-    except RunError:  # it holds another evaluation's units (or another platform's)
+    except ResumeRefused:  # it holds another evaluation's units (or another platform's)
         shutil.rmtree(sim_partial, ignore_errors=True)
         summary_path = run_protocol(
             protocol, "learned", sim_partial, progress=False, planner_options=options
@@ -517,13 +518,36 @@ def evaluate_offline(
     )
 
 
+def evaluation_seconds(folder: Path) -> float:
+    """Seconds the evaluation stages saved in ``folder``'s ``EVALUATION`` took (0: none)."""
+    try:
+        return float(json.loads((Path(folder) / EVALUATION).read_text()).get("seconds", 0.0))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0.0
+
+
 def _saved_evaluation(path: Path, key: dict) -> dict:
-    """The stages saved in ``path`` under ``key`` (empty: none, unreadable or another key)."""
+    """The stages saved in ``path`` under ``key`` (empty: none, unreadable or another key).
+
+    A file whose stages no longer fit the scores' fields (another version's) is empty too,
+    to be measured afresh.
+    """
+    from graspbench.learning.evaluate import Physical, TopK
+
     try:
         saved = json.loads(path.read_text())
-    except (OSError, ValueError):
+        if not isinstance(saved, dict) or saved.get("key") != key:
+            return {}
+        if "scores" in saved:
+            TopK(**saved["scores"])
+        if "by_scale" in saved:
+            float(saved["width_scale"])
+            {float(s): float(r) for s, r in saved["by_scale"].items()}
+        if "physical" in saved:
+            Physical(**saved["physical"])
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
         return {}
-    return saved if isinstance(saved, dict) and saved.get("key") == key else {}
+    return saved
 
 
 CONTINUED_FILES = (CHECKPOINT, log_path(Path(CHECKPOINT)).name, state_path(Path(CHECKPOINT)).name)
@@ -734,10 +758,12 @@ class RunStatus:
         epochs: Epochs trained so far (for a finished run, those it ran).
         best_epoch: The epoch of the best validation Top-1 so far (None: none yet).
         val_top1: That epoch's validation Top-1, a fraction (None: none yet).
-        seconds: Training seconds recorded so far (a finished run: the whole run's).
+        seconds: Training seconds recorded so far, with the evaluation stages saved of an
+            evaluating run (a finished run: the whole run's).
         folder: The run's folder.
         sim: A finished run's protocol successes and attempts (None before).
-        stopped: Why a finished run stopped, a ``STOP_REASONS`` entry (None before).
+        stopped: Why a finished or evaluating run stopped training, a ``STOP_REASONS``
+            entry (None while training).
     """
 
     run: str
@@ -786,10 +812,13 @@ def run_status(spec: RunSpec, settings: ExperimentSettings) -> RunStatus:
         bests = [row for row in rows if row.get("best") == "1"]
         epochs = len(rows)
         best = int(bests[-1]["epoch"]) if bests else None
-        trained = best is not None and stopped_by(epochs, best, settings.epochs, settings.patience)
-        state = RUN_STATES[1] if trained else RUN_STATES[2] if started else RUN_STATES[3]
+        if best is not None:  # a run whose log meets the stopping rule is being evaluated
+            stopped = stopped_by(epochs, best, settings.epochs, settings.patience)
+        state = RUN_STATES[1] if stopped else RUN_STATES[2] if started else RUN_STATES[3]
         top1 = float(bests[-1]["val_top1"]) if bests else None
         seconds = float(rows[-1]["seconds"]) if rows else 0.0
+        if stopped:
+            seconds += evaluation_seconds(folder)
     return RunStatus(
         run=spec.name,
         seed=settings.seed,

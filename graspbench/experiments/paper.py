@@ -153,7 +153,7 @@ def status_markdown(statuses: Sequence[RunStatus]) -> str:
             f"{status.epochs} | {best} | {top1} | {sim} | {status.stopped or '-'} | "
             f"{status.seconds / 3600:.2f} |"
         )
-    capped = sum(s.stopped == STOP_REASONS[1] for s in statuses)
+    capped = sum(s.state == RUN_STATES[0] and s.stopped == STOP_REASONS[1] for s in statuses)
     counts = ", ".join(f"{sum(s.state == state for s in statuses)} {state}" for state in RUN_STATES)
     hours = sum(s.seconds for s in statuses) / 3600
     lines.append("")

@@ -91,6 +91,10 @@ class RunError(GraspbenchError, ValueError):
     """A run that cannot start (refused output folder, mismatched resume, bad planner)."""
 
 
+class ResumeRefused(RunError):
+    """A refused resume: the folder holds another protocol, planner, checkpoint or platform."""
+
+
 @dataclass(frozen=True)
 class Unit:
     """One isolated trial or clutter round.
@@ -332,8 +336,8 @@ def prepare_output(
             reused only when it has them all (None: never).
 
     Raises:
-        RunError: If the folder holds another run and neither flag allows it, or a resume
-            does not match the stored configuration.
+        RunError: If the folder holds another run and neither flag allows it.
+        ResumeRefused: If a resume does not match the stored configuration.
     """
     trials = out / TRIALS
     if trials.is_file() and not _has_rows(trials):
@@ -355,18 +359,20 @@ def prepare_output(
             or stored.get("planner") != config["planner"]
             or stored.get("planner_options", {}) != config["planner_options"]
         ):
-            raise RunError(f"{out} holds a run of another protocol or planner; cannot resume it")
+            raise ResumeRefused(
+                f"{out} holds a run of another protocol or planner; cannot resume it"
+            )
         # A run made before planner files were recorded cannot say which checkpoint made
         # it: it may be reused when finished, never continued.
         unrecorded = "planner_files" not in stored and "planner_files" in config
         if not unrecorded and stored.get("planner_files", {}) != config.get("planner_files", {}):
-            raise RunError(
+            raise ResumeRefused(
                 f"{out} holds a run made with other planner files (another checkpoint); "
                 "resuming it would mix two models: use --overwrite"
             )
         stored_platform = stored.get("platform")
         if stored_platform and stored_platform.get("key") != config["platform"]["key"]:
-            raise RunError(
+            raise ResumeRefused(
                 f"{out} holds a run made on another platform ("
                 f"{describe_difference(stored_platform, config['platform'])}); resuming it "
                 "here would mix rows of two platforms: use --overwrite"
@@ -380,7 +386,7 @@ def prepare_output(
         done = {int(row["round"]) for row in rows}
         if unrecorded:
             if units is None or len(done) < units:
-                raise RunError(
+                raise ResumeRefused(
                     f"{out} holds an unfinished run that recorded no planner files (made "
                     "before checkpoints were recorded); finishing it might mix two models: "
                     "use --overwrite"
