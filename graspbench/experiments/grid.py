@@ -473,13 +473,7 @@ def evaluate_offline(
     again (the width-scale choice executes every scale on the validation images: minutes).
     A file of another key (another checkpoint or evaluation setting) is measured afresh.
     """
-    from graspbench.learning.evaluate import (
-        PHYSICAL_SAMPLES,
-        Physical,
-        TopK,
-        physical_scores,
-        top_k,
-    )
+    from graspbench.learning.evaluate import PHYSICAL_SAMPLES, physical_scores, top_k
 
     started = time.perf_counter()
     path = Path(folder) / EVALUATION
@@ -509,13 +503,7 @@ def evaluate_offline(
             width_scale=float(saved["width_scale"]),
         )
         save(physical=asdict(physical))
-    return OfflineEvaluation(
-        scores=TopK(**saved["scores"]),
-        width_scale=float(saved["width_scale"]),
-        by_scale={float(s): float(r) for s, r in saved["by_scale"].items()},
-        physical=Physical(**saved["physical"]),
-        earlier_seconds=earlier,
-    )
+    return OfflineEvaluation(**_read_stages(saved), earlier_seconds=earlier)
 
 
 def evaluation_seconds(folder: Path) -> float:
@@ -532,22 +520,33 @@ def _saved_evaluation(path: Path, key: dict) -> dict:
     A file whose stages no longer fit the scores' fields (another version's) is empty too,
     to be measured afresh.
     """
-    from graspbench.learning.evaluate import Physical, TopK
-
     try:
         saved = json.loads(path.read_text())
         if not isinstance(saved, dict) or saved.get("key") != key:
             return {}
-        if "scores" in saved:
-            TopK(**saved["scores"])
-        if "by_scale" in saved:
-            float(saved["width_scale"])
-            {float(s): float(r) for s, r in saved["by_scale"].items()}
-        if "physical" in saved:
-            Physical(**saved["physical"])
+        _read_stages(saved)
     except (OSError, ValueError, TypeError, KeyError, AttributeError):
         return {}
     return saved
+
+
+def _read_stages(saved: dict) -> dict:
+    """The evaluation stages in ``saved``, as :class:`OfflineEvaluation`'s fields.
+
+    Raises:
+        ValueError, TypeError, KeyError or AttributeError: a stage does not fit its fields.
+    """
+    from graspbench.learning.evaluate import Physical, TopK
+
+    stages: dict = {}
+    if "scores" in saved:
+        stages["scores"] = TopK(**saved["scores"])
+    if "by_scale" in saved:
+        stages["width_scale"] = float(saved["width_scale"])
+        stages["by_scale"] = {float(s): float(r) for s, r in saved["by_scale"].items()}
+    if "physical" in saved:
+        stages["physical"] = Physical(**saved["physical"])
+    return stages
 
 
 CONTINUED_FILES = (CHECKPOINT, log_path(Path(CHECKPOINT)).name, state_path(Path(CHECKPOINT)).name)
