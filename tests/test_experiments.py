@@ -589,7 +589,9 @@ def test_experiments_default_to_the_converged_design_and_patience_0_turns_the_ru
     assert not runs.exists()
 
 
-def test_claims_read_the_clutter_claim_from_the_table_given(run_cli, tmp_path, monkeypatch):
+def test_claims_read_the_clutter_and_attention_claims_from_the_tables_given(
+    run_cli, tmp_path, monkeypatch
+):
     monkeypatch.chdir(tmp_path)  # no default tables here: the claims given none are undecided
     clutter, verdicts = tmp_path / "clutter.csv", tmp_path / "verdicts.csv"
     clutter.write_text(
@@ -597,7 +599,15 @@ def test_claims_read_the_clutter_claim_from_the_table_given(run_cli, tmp_path, m
         "fcn-mlgsl-k2-all-sam_none-data_clutter-500,0,0.4,clutter\n"
         "fcn-mlgsl-k2-n450-sam_none,0,0.8,clutter\n"
     )
-    read = run_cli("experiment", "claims", "--clutter-table", clutter, "--table", verdicts)
+    sam = tmp_path / "sam.csv"
+    sam.write_text(
+        "run,seed,top1,sim_protocol\n"
+        "fcn-mlgsl-k2-all-sam_none,0,0.9,isolated\n"
+        "fcn-mlgsl-k2-all-sam_up,0,0.7,isolated\n"
+    )
+    read = run_cli(
+        "experiment", "claims", "--clutter-table", clutter, "--sam-table", sam, "--table", verdicts
+    )
     assert read.returncode == 0, read.stderr
     with open(verdicts, newline="") as handle:
         rows = {row["claim"]: row for row in csv.DictReader(handle)}
@@ -605,6 +615,21 @@ def test_claims_read_the_clutter_claim_from_the_table_given(run_cli, tmp_path, m
     assert from_clutter["table"] == str(clutter)
     assert (from_clutter["a_top1"], from_clutter["b_top1"]) == ("0.400", "0.800")
     assert rows["MLGSL with 2 labels per image matches 16"]["table"] == str(LABELS)
+    attention = {name: row for name, row in rows.items() if name.startswith("Spatial attention")}
+    assert len(attention) == 3 and {row["table"] for row in attention.values()} == {str(sam)}
+    upsampling = attention[
+        "Spatial attention at the upsampling layers matches none (MLGSL, 2 labels per image)"
+    ]
+    assert (upsampling["a_top1"], upsampling["b_top1"]) == ("0.700", "0.900")
+    # Its run folders are not here: read from the table, undecided for want of the trials.
+    assert upsampling["verdict"] == "undecided" and "run folder" in upsampling["why"]
+    downsampling = attention[
+        "Spatial attention at the downsampling layers matches none (MLGSL, 2 labels per image)"
+    ]
+    assert (
+        downsampling["verdict"] == "undecided"
+        and "sam_down is not in the table" in downsampling["why"]
+    )
     absent = run_cli("experiment", "claims", "--clutter-table", tmp_path / "no.csv")
     assert absent.returncode == 2 and "--clutter-table" in absent.stderr
     assert absent.stderr.count("\n") == 1

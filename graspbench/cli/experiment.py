@@ -38,7 +38,11 @@ SETTINGS_FIELDS = (
 )
 """The ``ExperimentSettings`` fields declared from the dataclass; the others need a rule
 (the first of ``--seeds``, the protocol that depends on the experiment)."""
-CLAIMS_TABLE_OPTIONS = {"--labels-table": "LABELS", "--clutter-table": "CLUTTER"}
+CLAIMS_TABLE_OPTIONS = {
+    "--labels-table": "LABELS",
+    "--sam-table": "SAM",
+    "--clutter-table": "CLUTTER",
+}
 """``experiment claims``' options that replace a default table: the table's name in
 ``experiments.claims``."""
 SETTINGS_FLAGS = {
@@ -335,6 +339,13 @@ def register(commands) -> None:
         "results/data_efficiency.csv (e.g. the --only table of the runs they name, while the "
         "whole grid is unfinished); repeatable: the tables are read as one, and a run's seed "
         "in two of them is refused",
+    )
+    experiment.add_argument(
+        "--sam-table",
+        type=Path,
+        action="append",
+        help="claims: read the attention claims from this table instead of results/sam.csv; "
+        "repeatable, read as --labels-table is",
     )
     experiment.add_argument(
         "--clutter-table",

@@ -100,6 +100,13 @@ class Claim:
 
 LABELS = Path("results/data_efficiency.csv")
 CLUTTER = Path("results/clutter_ablation.csv")
+SAM = Path("results/sam.csv")
+SAM_LAYERS = {
+    "down": "the downsampling layers",
+    "up": "the upsampling layers",
+    "all": "every layer",
+}
+"""Each SAM placement the attention claim compares with none, and its words."""
 SIZE = Path("results/size.csv")
 SIZE_DATA = "size-300"
 """Folder name of ``experiment size``'s 300 px dataset, which names its runs."""
@@ -127,6 +134,23 @@ CLAIMS = (
         "fcn-mlgsl-k2-all-sam_none",
         "fcn-imgmse-k16-all-sam_none",
         "not_worse",
+    ),
+    Claim(
+        "With 1,000 training images, MLGSL beats ImgMSE (16 labels per image)",
+        LABELS,
+        "fcn-mlgsl-k16-n1000-sam_none",
+        "fcn-imgmse-k16-n1000-sam_none",
+        "better",
+    ),
+    *(
+        Claim(
+            f"Spatial attention at {words} matches none (MLGSL, 2 labels per image)",
+            SAM,
+            f"fcn-mlgsl-k2-all-sam_{placement}",
+            "fcn-mlgsl-k2-all-sam_none",
+            "matches",
+        )
+        for placement, words in SAM_LAYERS.items()
     ),
     Claim(
         "At 128 px, the 300 px runs' twins: MLGSL with 2 labels is not worse than ImgMSE with 16",
