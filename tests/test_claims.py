@@ -3,16 +3,24 @@
 import csv
 import json
 import statistics
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from graspbench.experiments import paper
 from graspbench.experiments.claims import (
     CLAIMS,
+    CLUTTER,
     COLLAPSE_FRACTION,
+    LABELS,
     MIN_SEEDS,
     ONCE,
+    SAM,
+    SAM_LAYERS,
     SIZE,
+    SIZE_DATA,
+    SIZE_DATA_128,
     VERDICT_COLUMNS,
     Claim,
     ClaimError,
@@ -21,6 +29,8 @@ from graspbench.experiments.claims import (
     decide,
     summary_rows,
 )
+from graspbench.experiments.grid import RunSpec
+from graspbench.learning.config import SAM_PLACEMENTS
 from graspbench.protocols.runner import COLUMNS
 from graspbench.protocols.tables import summarise
 
@@ -241,3 +251,31 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
     for folder in folders.values():
         (tmp_path / folder / "result.json").unlink()
     assert decide(_claim("matches"), rows)["capped"] == ""
+
+
+def test_each_claim_names_runs_of_the_grid_that_writes_its_table():
+    assert (LABELS, SAM, CLUTTER, SIZE) == (
+        paper.LABELS_TABLE,
+        paper.SAM_TABLE,
+        paper.CLUTTER_TABLE,
+        paper.SIZE_TABLE,
+    )
+    assert set(SAM_LAYERS) == set(SAM_PLACEMENTS) - {"none"}
+    single = RunSpec("mlgsl", paper.SAM_LABELS)
+    grids = {
+        LABELS: paper.labels_grid(),
+        SAM: paper.sam_grid(),
+        # The clutter and size grids name runs after their datasets' folders.
+        CLUTTER: [
+            replace(single, images=450),
+            replace(single, data="data/clutter-500"),
+        ],
+        SIZE: [
+            replace(spec, data=f"data/{data}")
+            for data in (SIZE_DATA_128, SIZE_DATA)
+            for spec in (single, RunSpec("imgmse", paper.DENSE_LABELS))
+        ],
+    }
+    for claim in CLAIMS:
+        names = {spec.name for spec in grids[claim.table]}
+        assert {claim.a, claim.b} <= names, claim.name

@@ -6,6 +6,7 @@ from dataclasses import replace
 import pytest
 from conftest import ISOLATED, tiny_experiment
 
+from graspbench.cli.experiment import CLAIMS_TABLE_OPTIONS
 from graspbench.dataset.generate import generate_dataset
 from graspbench.experiments.claims import LABELS
 from graspbench.experiments.grid import (
@@ -617,29 +618,26 @@ def test_claims_read_the_clutter_and_attention_claims_from_the_tables_given(
     assert rows["MLGSL with 2 labels per image matches 16"]["table"] == str(LABELS)
     attention = {name: row for name, row in rows.items() if name.startswith("Spatial attention")}
     assert len(attention) == 3 and {row["table"] for row in attention.values()} == {str(sam)}
-    upsampling = attention[
-        "Spatial attention at the upsampling layers matches none (MLGSL, 2 labels per image)"
-    ]
+    upsampling = next(row for name, row in attention.items() if "upsampling" in name)
     assert (upsampling["a_top1"], upsampling["b_top1"]) == ("0.700", "0.900")
     # Its run folders are not here: read from the table, undecided for want of the trials.
     assert upsampling["verdict"] == "undecided" and "run folder" in upsampling["why"]
-    downsampling = attention[
-        "Spatial attention at the downsampling layers matches none (MLGSL, 2 labels per image)"
-    ]
+    downsampling = next(row for name, row in attention.items() if "downsampling" in name)
     assert (
         downsampling["verdict"] == "undecided"
         and "sam_down is not in the table" in downsampling["why"]
     )
-    absent = run_cli("experiment", "claims", "--clutter-table", tmp_path / "no.csv")
-    assert absent.returncode == 2 and "--clutter-table" in absent.stderr
-    assert absent.stderr.count("\n") == 1
+    for flag in CLAIMS_TABLE_OPTIONS:
+        absent = run_cli("experiment", "claims", flag, tmp_path / "no.csv")
+        assert absent.returncode == 2 and f"{flag} {tmp_path / 'no.csv'}" in absent.stderr
+        assert absent.stderr.count("\n") == 1
+        elsewhere = run_cli("experiment", "labels", "--data", tmp_path, flag, clutter)
+        assert elsewhere.returncode == 2 and f"{flag} is for experiment claims" in elsewhere.stderr
     no_protocol = tmp_path / "no_protocol.csv"
     no_protocol.write_text("run,seed,top1\nfcn-mlgsl-k2-n450-sam_none,0,0.8\n")
     bad = run_cli("experiment", "claims", "--clutter-table", no_protocol, "--table", verdicts)
     assert bad.returncode == 2 and "it has no sim_protocol column" in bad.stderr
     assert bad.stderr.count("\n") == 1
-    elsewhere = run_cli("experiment", "labels", "--data", tmp_path, "--clutter-table", clutter)
-    assert elsewhere.returncode == 2 and "is for experiment claims" in elsewhere.stderr
 
 
 def test_status_tells_done_evaluating_training_and_not_started_runs_and_only_selects_runs(

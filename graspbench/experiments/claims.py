@@ -144,7 +144,7 @@ CLAIMS = (
     ),
     *(
         Claim(
-            f"Spatial attention at {words} matches none (MLGSL, 2 labels per image)",
+            f"Spatial attention at {words} matches no attention (MLGSL, 2 labels per image)",
             SAM,
             f"fcn-mlgsl-k2-all-sam_{placement}",
             "fcn-mlgsl-k2-all-sam_none",
