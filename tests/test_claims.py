@@ -254,12 +254,6 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
 
 
 def test_each_claim_names_runs_of_the_grid_that_writes_its_table():
-    assert (LABELS, SAM, CLUTTER, SIZE) == (
-        paper.LABELS_TABLE,
-        paper.SAM_TABLE,
-        paper.CLUTTER_TABLE,
-        paper.SIZE_TABLE,
-    )
     assert set(SAM_LAYERS) == set(SAM_PLACEMENTS) - {"none"}
     single = RunSpec("mlgsl", paper.SAM_LABELS)
     grids = {

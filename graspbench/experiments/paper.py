@@ -17,7 +17,14 @@ from pathlib import Path
 from statistics import mean
 
 from graspbench.dataset.storage import read_manifest
-from graspbench.experiments.claims import SUMMARY_COLUMNS, summary_rows
+from graspbench.experiments.claims import (
+    CLUTTER,
+    LABELS,
+    SAM,
+    SIZE,
+    SUMMARY_COLUMNS,
+    summary_rows,
+)
 from graspbench.experiments.grid import (
     ROW_COLUMNS,
     RUN_STATES,
@@ -38,11 +45,9 @@ DENSE_LABELS = 16
 """K of the baseline comparison and the small-dataset runs (the paper's dense datasets)."""
 SUBSET_IMAGES = 1000
 """Training images of the small-dataset runs (the paper's 1k against 10k)."""
-LABELS_TABLE = Path("results/data_efficiency.csv")
-SAM_TABLE = Path("results/sam.csv")
-CLUTTER_TABLE = Path("results/clutter_ablation.csv")
+# The claims read these tables, so they are defined once, there.
+LABELS_TABLE, SAM_TABLE, CLUTTER_TABLE, SIZE_TABLE = LABELS, SAM, CLUTTER, SIZE
 INIT_TABLE = Path("results/init.csv")
-SIZE_TABLE = Path("results/size.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
 PLOT_LOSSES = ("mlgsl", "imgmse")
