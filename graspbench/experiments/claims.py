@@ -107,6 +107,13 @@ SAM_LAYERS = {
     "all": "every layer",
 }
 """Each SAM placement the attention claim compares with none, and its words."""
+LOSSES = {
+    "mlgsl": "MLGSL",
+    "imgmse": "ImgMSE",
+    "mlgsl_log": "MLGSL with logarithm",
+}
+"""Each loss the paper finds better than PixMSE at 16 labels per image, and its name in a
+claim."""
 SIZE = Path("results/size.csv")
 SIZE_DATA = "size-300"
 """Folder name of ``experiment size``'s 300 px dataset, which names its runs."""
@@ -136,11 +143,53 @@ CLAIMS = (
         "not_worse",
     ),
     Claim(
+        "MLGSL matches ImgMSE (16 labels per image)",
+        LABELS,
+        "fcn-mlgsl-k16-all-sam_none",
+        "fcn-imgmse-k16-all-sam_none",
+        "matches",
+    ),
+    Claim(
+        "MLGSL with logarithm matches MLGSL (16 labels per image)",
+        LABELS,
+        "fcn-mlgsl_log-k16-all-sam_none",
+        "fcn-mlgsl-k16-all-sam_none",
+        "matches",
+    ),
+    *(
+        Claim(
+            f"PixMSE is the worst of the four losses: {name} beats it (16 labels per image)",
+            LABELS,
+            f"fcn-{loss}-k16-all-sam_none",
+            "fcn-pixmse-k16-all-sam_none",
+            "better",
+        )
+        for loss, name in LOSSES.items()
+    ),
+    Claim(
+        "With 2 labels per image, MLGSL beats ImgMSE",
+        LABELS,
+        "fcn-mlgsl-k2-all-sam_none",
+        "fcn-imgmse-k2-all-sam_none",
+        "better",
+    ),
+    Claim(
         "With 1,000 training images, MLGSL beats ImgMSE (16 labels per image)",
         LABELS,
         "fcn-mlgsl-k16-n1000-sam_none",
         "fcn-imgmse-k16-n1000-sam_none",
         "better",
+    ),
+    *(
+        Claim(
+            f"Less training data hurts {name}: all training images beat 1,000 (16 labels "
+            "per image)",
+            LABELS,
+            f"fcn-{loss}-k16-all-sam_none",
+            f"fcn-{loss}-k16-n1000-sam_none",
+            "better",
+        )
+        for loss, name in ((loss, LOSSES[loss]) for loss in ("mlgsl", "imgmse"))
     ),
     *(
         Claim(
