@@ -14,7 +14,7 @@ from graspbench.experiments.claims import (
     CLUTTER,
     COLLAPSE_FRACTION,
     LABELS,
-    LOSSES,
+    LOSS_NAMES,
     MIN_SEEDS,
     ONCE,
     SAM,
@@ -31,8 +31,7 @@ from graspbench.experiments.claims import (
     summary_rows,
 )
 from graspbench.experiments.grid import RunSpec
-from graspbench.learning.config import LOSSES as TRAINED_LOSSES
-from graspbench.learning.config import SAM_PLACEMENTS
+from graspbench.learning.config import LOSSES, SAM_PLACEMENTS
 from graspbench.protocols.runner import COLUMNS
 from graspbench.protocols.tables import summarise
 
@@ -257,7 +256,7 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
 
 def test_each_claim_names_runs_of_the_grid_that_writes_its_table():
     assert set(SAM_LAYERS) == set(SAM_PLACEMENTS) - {"none"}
-    assert set(LOSSES) == set(TRAINED_LOSSES) - {"pixmse"}
+    assert set(LOSS_NAMES) == set(LOSSES) - {"pixmse"}
     single = RunSpec("mlgsl", paper.SAM_LABELS)
     grids = {
         LABELS: paper.labels_grid(),

@@ -107,12 +107,12 @@ SAM_LAYERS = {
     "all": "every layer",
 }
 """Each SAM placement the attention claim compares with none, and its words."""
-LOSSES = {
+LOSS_NAMES = {
     "mlgsl": "MLGSL",
     "imgmse": "ImgMSE",
     "mlgsl_log": "MLGSL with logarithm",
 }
-"""Each loss the paper finds better than PixMSE at 16 labels per image, and its name in a
+"""Each loss but PixMSE, which the paper finds the worst of the four, and its name in a
 claim."""
 SIZE = Path("results/size.csv")
 SIZE_DATA = "size-300"
@@ -164,7 +164,7 @@ CLAIMS = (
             "fcn-pixmse-k16-all-sam_none",
             "better",
         )
-        for loss, name in LOSSES.items()
+        for loss, name in LOSS_NAMES.items()
     ),
     Claim(
         "With 2 labels per image, MLGSL beats ImgMSE",
@@ -189,7 +189,7 @@ CLAIMS = (
             f"fcn-{loss}-k16-n1000-sam_none",
             "better",
         )
-        for loss, name in ((loss, LOSSES[loss]) for loss in ("mlgsl", "imgmse"))
+        for loss, name in ((loss, LOSS_NAMES[loss]) for loss in ("mlgsl", "imgmse"))
     ),
     *(
         Claim(
