@@ -256,7 +256,7 @@ def test_verdicts_name_the_runs_that_stopped_at_their_epoch_cap(tmp_path):
 
 def test_each_claim_names_runs_of_the_grid_that_writes_its_table():
     assert set(SAM_LAYERS) == set(SAM_PLACEMENTS) - {"none"}
-    assert set(LOSS_NAMES) == set(LOSSES) - {"pixmse"}
+    assert set(LOSS_NAMES) == set(LOSSES)
     single = RunSpec("mlgsl", paper.SAM_LABELS)
     grids = {
         LABELS: paper.labels_grid(),

@@ -111,9 +111,11 @@ LOSS_NAMES = {
     "mlgsl": "MLGSL",
     "imgmse": "ImgMSE",
     "mlgsl_log": "MLGSL with logarithm",
+    "pixmse": "PixMSE",
 }
-"""Each loss but PixMSE, which the paper finds the worst of the four, and its name in a
-claim."""
+"""Each loss's name in a claim."""
+COMPARED_LOSSES = ("mlgsl", "imgmse")
+"""The two losses the paper compares in every setting."""
 SIZE = Path("results/size.csv")
 SIZE_DATA = "size-300"
 """Folder name of ``experiment size``'s 300 px dataset, which names its runs."""
@@ -149,12 +151,15 @@ CLAIMS = (
         "fcn-imgmse-k16-all-sam_none",
         "matches",
     ),
-    Claim(
-        "MLGSL with logarithm matches MLGSL (16 labels per image)",
-        LABELS,
-        "fcn-mlgsl_log-k16-all-sam_none",
-        "fcn-mlgsl-k16-all-sam_none",
-        "matches",
+    *(
+        Claim(
+            f"MLGSL with logarithm matches {LOSS_NAMES[loss]} (16 labels per image)",
+            LABELS,
+            "fcn-mlgsl_log-k16-all-sam_none",
+            f"fcn-{loss}-k16-all-sam_none",
+            "matches",
+        )
+        for loss in COMPARED_LOSSES
     ),
     *(
         Claim(
@@ -165,6 +170,7 @@ CLAIMS = (
             "better",
         )
         for loss, name in LOSS_NAMES.items()
+        if loss != "pixmse"
     ),
     Claim(
         "With 2 labels per image, MLGSL beats ImgMSE",
@@ -182,14 +188,14 @@ CLAIMS = (
     ),
     *(
         Claim(
-            f"Less training data hurts {name}: all training images beat 1,000 (16 labels "
-            "per image)",
+            f"Less training data hurts {LOSS_NAMES[loss]}: all training images beat 1,000 "
+            "(16 labels per image)",
             LABELS,
             f"fcn-{loss}-k16-all-sam_none",
             f"fcn-{loss}-k16-n1000-sam_none",
             "better",
         )
-        for loss, name in ((loss, LOSS_NAMES[loss]) for loss in ("mlgsl", "imgmse"))
+        for loss in COMPARED_LOSSES
     ),
     *(
         Claim(
@@ -225,7 +231,12 @@ CLAIMS = (
         "better",
     ),
 )
-"""The claims decided by ``graspbench experiment claims``."""
+"""The claims decided by ``graspbench experiment claims``, each one of the paper's sentences.
+
+The rules were written before any run of the claims design; four claims (with 2 labels
+MLGSL beats ImgMSE, with 16 it matches ImgMSE, and the two less-data claims) were added
+after their runs had finished, and results/README.md says so beside their verdicts.
+"""
 
 
 def read_table(path: Path) -> list[dict]:
