@@ -1,1 +1,1 @@
-graspbench experiment claims --labels-table results/k-claims.csv --labels-table results/n1000-claims.csv --sam-table results/sam-claims.csv --clutter-table results/clutter-claims.csv --table results/claims-k.csv
+graspbench experiment claims --labels-table results/k-claims.csv --labels-table results/n1000-claims.csv --labels-table results/losses-s0-claims.csv --sam-table results/sam-claims.csv --sam-table results/sam-s0-claims.csv --clutter-table results/clutter-claims.csv --table results/claims-k.csv
