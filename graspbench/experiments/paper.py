@@ -19,6 +19,7 @@ from statistics import mean
 from graspbench.dataset.storage import read_manifest
 from graspbench.experiments.claims import (
     CLUTTER,
+    COMPARED_LOSSES,
     LABELS,
     SAM,
     SIZE,
@@ -50,8 +51,8 @@ LABELS_TABLE, SAM_TABLE, CLUTTER_TABLE, SIZE_TABLE = LABELS, SAM, CLUTTER, SIZE
 INIT_TABLE = Path("results/init.csv")
 SAM_LABELS = 2
 """K of the SAM ablation (the paper reports it with its 2-label models)."""
-PLOT_LOSSES = ("mlgsl", "imgmse")
-"""Losses drawn against K in the data-efficiency plot."""
+PLOT_LOSSES = COMPARED_LOSSES
+"""Losses drawn against K in the data-efficiency plot (the claims' compared pair)."""
 SMALL_SET = "small"
 """Line style key of the small-dataset runs in the plot: markers only."""
 
