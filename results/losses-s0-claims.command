@@ -1,1 +1,1 @@
-graspbench experiment labels --data data/balanced-5k --workers 1 --seeds 0 --only fcn-pixmse-k16-all-sam_none,fcn-mlgsl_log-k16-all-sam_none --table results/losses-s0-claims.csv
+graspbench experiment labels --data data/balanced-5k --workers 1 --seeds 0 --only fcn-mlgsl_log-k16-all-sam_none --table results/losses-s0-claims.csv

@@ -1,0 +1,1 @@
+graspbench experiment labels --data data/balanced-5k --workers 1 --seeds 0,1,2 --only fcn-pixmse-k16-all-sam_none --table results/pixmse-claims.csv
