@@ -698,7 +698,7 @@ def test_status_tells_done_evaluating_training_and_not_started_runs_and_only_sel
     )
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1
     claims = run_cli("experiment", "claims", "--status")
-    assert claims.returncode == 2 and "--status, --only and --executor" in claims.stderr
+    assert claims.returncode == 2 and "--status, --only, --done and --executor" in claims.stderr
     verdicts, other = tmp_path / "verdicts.csv", tmp_path / "other.csv"
     other.write_text("trial,success\n0,1\n")
     for table, says in ((tmp_path / "absent.csv", "is not a file"), (other, "no run, seed, top1")):
@@ -725,6 +725,27 @@ def test_status_tells_done_evaluating_training_and_not_started_runs_and_only_sel
     )
     assert only.returncode == 0, only.stderr
     assert [r["sam"] for r in _read(tmp_path / "o.csv")] == ["up"]
+
+    # --done tabulates the one run done of the 8 (4 placements x 2 seeds) and names the rest.
+    folders = sorted(path.name for path in (tmp_path / "runs").iterdir())
+    done_table = tmp_path / "done.csv"
+    done = run_cli("experiment", "sam", *options, "--seeds", "0,1", "--done", "--table", done_table)
+    assert done.returncode == 0, done.stderr
+    assert _read(done_table) == _read(tmp_path / "o.csv")
+    assert "7 runs not done, left out: fcn-mlgsl-k2-all-sam_none s0, " in done.stdout
+    assert "fcn-mlgsl-k2-all-sam_up s1" in done.stdout
+    assert "fcn-mlgsl-k2-all-sam_up s0" not in done.stdout
+    assert sorted(path.name for path in (tmp_path / "runs").iterdir()) == folders
+    none_done = tmp_path / "none.csv"
+    for extra, says in (
+        (["--only", "fcn-mlgsl-k2-all-sam_all"], "no run of this table is done yet"),
+        (["--status"], "--done trains nothing"),
+        (["--overwrite"], "--done trains nothing"),
+    ):
+        refused = run_cli("experiment", "sam", *options, "--done", *extra, "--table", none_done)
+        assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+        assert says in refused.stderr and not none_done.exists()
+    assert sorted(path.name for path in (tmp_path / "runs").iterdir()) == folders
 
 
 def test_the_shipped_planners_epochs_are_those_their_epoch_logs_ran():

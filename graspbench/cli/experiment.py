@@ -108,12 +108,16 @@ def _experiment(args: argparse.Namespace) -> int:
         or (CLUTTER_SIM_PROTOCOL if args.name == "clutter" else SIM_PROTOCOL),
         objects=args.sim_objects,
     )
-    if (args.status or args.only or args.executor != "local") and args.name in (
+    if (args.status or args.only or args.done or args.executor != "local") and args.name in (
         "planners",
         "claims",
     ):
         raise ExperimentError(
-            "--status, --only and --executor are for labels, sam, clutter, init and size"
+            "--status, --only, --done and --executor are for labels, sam, clutter, init and size"
+        )
+    if args.done and (args.status or args.overwrite or args.executor != "local"):
+        raise ExperimentError(
+            "--done trains nothing: it goes with neither --status, --overwrite nor --executor"
         )
     for flag in CLAIMS_TABLE_OPTIONS:
         if _given(args, flag) and args.name != "claims":
@@ -191,8 +195,18 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
             print(paper.status_markdown(paper.grid_status(specs, settings, seeds, inits)), end="")
             return [], None
         rows = paper.run_table(
-            specs, settings, table, command, seeds=seeds, inits=inits, executor=executor_of(args)
+            specs,
+            settings,
+            table,
+            command,
+            seeds=seeds,
+            inits=inits,
+            executor=executor_of(args),
+            done_only=args.done,
         )
+        missing = paper.left_out(specs, seeds, inits or [settings.init], rows)
+        if missing:
+            print(f"{len(missing)} runs not done, left out: {', '.join(missing)}")
         drawn = paper.plot_labels(rows, table.with_suffix(".png")) if plot else None
         if drawn is not None:
             print(f"plot written to {drawn}")
@@ -313,6 +327,14 @@ def register(commands) -> None:
         "training (epochs so far, best validation Top-1) or not started, with the CPU hours "
         "recorded (whether a done run's settings match is checked when the experiment runs); "
         "trains and writes nothing",
+    )
+    experiment.add_argument(
+        "--done",
+        action="store_true",
+        help="labels, sam, clutter, init, size: write the table (and its summary) from the "
+        "runs already done, every seed, and name the others, left out (cut off, not started, "
+        "or done only under a lower epoch cap); trains nothing and touches no run folder, so "
+        "the claims can read the seeds done while the grid is unfinished",
     )
     experiment.add_argument(
         "--subset-images",

@@ -855,6 +855,7 @@ def run_grids(
     settings: Sequence[ExperimentSettings],
     progress: bool = True,
     executor: Executor | None = None,
+    done_only: bool = False,
 ) -> Iterator[dict]:
     """Each run's row, ``specs`` in order for each settings in order, training the missing.
 
@@ -874,6 +875,9 @@ def run_grids(
             and an interruption keeps every finished run. The rows are those of a local
             run (a test compares them); a run cut off on the cluster starts again from what
             its folder held here.
+        done_only: Train nothing and touch no run folder: yield the rows of the runs
+            already done and leave out the others (cut off, not started, or done only
+            under a lower epoch cap, which the experiment itself would copy or continue).
 
     Raises:
         DatasetError: If a dataset cannot be read.
@@ -902,8 +906,11 @@ def run_grids(
             data = str(run_data(spec, each))
             if data not in hashes:
                 hashes[data] = manifest_hash(read_manifest(Path(data)))
-            continue_lower_cap(spec, each, hashes[data])
-            plan.append((spec, each, hashes[data], _cached_row(spec, each, hashes[data])))
+            if not done_only:
+                continue_lower_cap(spec, each, hashes[data])
+            row = _cached_row(spec, each, hashes[data])
+            if row is not None or not done_only:
+                plan.append((spec, each, hashes[data], row))
     todo = [(spec, each, data_hash) for spec, each, data_hash, row in plan if row is None]
     if executor is not None and executor.kind == "ray":
         fresh = _shipped_runs(todo, executor)

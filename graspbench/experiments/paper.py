@@ -11,7 +11,7 @@ losses on its own network), trained with the same budget.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from statistics import mean
@@ -213,6 +213,7 @@ def run_table(
     seeds: Sequence[int] | None = None,
     inits: Sequence[str] | None = None,
     executor: Executor | None = None,
+    done_only: bool = False,
 ) -> list[dict]:
     """Run (or reuse) every run, write ``table`` row by row and the command beside it.
 
@@ -229,14 +230,46 @@ def run_table(
             each (default: the settings' initialisation only).
         executor: Where the runs train (None: ``settings.workers`` local processes; see
             :func:`graspbench.experiments.grid.run_grids` for Ray).
+        done_only: Train nothing: the table holds the runs already done, in table order,
+            and leaves out the others (:func:`left_out` names them); the claims read such
+            a table while its grid is unfinished.
+
+    Raises:
+        ExperimentError: If ``done_only`` and no run of the table is done (nothing is
+            written), or as :func:`graspbench.experiments.grid.run_grids`.
     """
     seeds = list(seeds) if seeds else [settings.seed]
     inits = list(inits) if inits else [settings.init]
     blocks = [replace(settings, seed=seed, init=init) for seed in seeds for init in inits]
-    rows = write_rows(table, ROW_COLUMNS, run_grids(specs, blocks, progress, executor))
+    grid: Iterable[dict] = run_grids(specs, blocks, progress, executor, done_only=done_only)
+    if done_only:
+        grid = list(grid)  # cached rows only, read at once: no table is opened for none
+        if not grid:
+            raise ExperimentError("no run of this table is done yet; nothing written")
+    rows = write_rows(table, ROW_COLUMNS, grid)
     write_rows(summary_path(table), SUMMARY_COLUMNS, summary_rows(rows))
     write_command(table, command)
     return rows
+
+
+def left_out(
+    specs: Sequence[RunSpec],
+    seeds: Sequence[int],
+    inits: Sequence[str],
+    rows: Sequence[dict],
+) -> list[str]:
+    """The runs of a table missing from its ``rows`` (a ``done_only`` table), in table order.
+
+    Each is "<run> s<seed>", followed by its initialisation where the table has several.
+    """
+    written = {(row["run"], int(row["seed"]), row["init"]) for row in rows}
+    return [
+        f"{spec.name} s{seed}" + (f" ({init})" if len(inits) > 1 else "")
+        for seed in seeds
+        for init in inits
+        for spec in specs
+        if (spec.name, seed, init) not in written
+    ]
 
 
 def summary_path(table: Path) -> Path:
