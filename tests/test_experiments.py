@@ -739,12 +739,17 @@ def test_status_tells_done_evaluating_training_and_not_started_runs_and_only_sel
     none_done = tmp_path / "none.csv"
     for extra, says in (
         (["--only", "fcn-mlgsl-k2-all-sam_all"], "no run of this table is done yet"),
+        # Under a cap of 2 the experiment would continue the cap-1 run's state; --done not.
+        (["--epochs", "2"], "no run of this table is done yet"),
         (["--status"], "--done trains nothing"),
         (["--overwrite"], "--done trains nothing"),
+        (["--executor", "ray"], "--done trains nothing"),
     ):
         refused = run_cli("experiment", "sam", *options, "--done", *extra, "--table", none_done)
         assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
         assert says in refused.stderr and not none_done.exists()
+    untabled = run_cli("experiment", "sam", *options, "--done")
+    assert untabled.returncode == 2 and "its own --table" in untabled.stderr
     assert sorted(path.name for path in (tmp_path / "runs").iterdir()) == folders
 
 

@@ -124,6 +124,8 @@ def _experiment(args: argparse.Namespace) -> int:
             raise ExperimentError(f"{flag} is for experiment claims")
     if args.only and args.table is None and not args.status:
         raise ExperimentError("--only writes a table of those runs alone: give it its own --table")
+    if args.done and args.table is None:
+        raise ExperimentError("--done writes a table of the runs done: give it its own --table")
     command = "graspbench " + " ".join(args.argv)
     rows, table = EXPERIMENTS[args.name](args, settings, seeds, command)
     if table is None:
@@ -206,7 +208,8 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
         )
         missing = paper.left_out(specs, seeds, inits or [settings.init], rows)
         if missing:
-            print(f"{len(missing)} runs not done, left out: {', '.join(missing)}")
+            runs = "run" if len(missing) == 1 else "runs"
+            print(f"{len(missing)} {runs} not done, left out: {', '.join(missing)}")
         drawn = paper.plot_labels(rows, table.with_suffix(".png")) if plot else None
         if drawn is not None:
             print(f"plot written to {drawn}")

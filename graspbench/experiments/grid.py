@@ -633,8 +633,14 @@ def _point_protocol_run(sim: Path, source: Path, folder: Path) -> None:
         write_text_atomically(config_path, json.dumps(config, indent=2) + "\n")
 
 
-def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> dict | None:
-    """The row of a finished run with the same key, None if it must be (re)trained."""
+def _cached_row(
+    spec: RunSpec, settings: ExperimentSettings, data_hash: str, done_only: bool = False
+) -> dict | None:
+    """The row of a finished run with the same key, None if it must be (re)trained.
+
+    ``done_only`` (a table of the runs done, which trains nothing) only changes the advice
+    given for a folder holding a run made with other settings.
+    """
     path = run_folder(spec, settings) / RESULT
     if not path.is_file():
         return None
@@ -646,10 +652,14 @@ def _cached_row(spec: RunSpec, settings: ExperimentSettings, data_hash: str) -> 
     if not _same_run(key, run_key(spec, settings, data_hash)):
         if settings.overwrite:
             return None
+        advice = (
+            "run the experiment without --done to redo it with --overwrite"
+            if done_only
+            else "use --overwrite (a run trained alike is only evaluated again)"
+        )
         raise ExperimentError(
             f"{path.parent} holds a run made with other settings (another dataset, seed, "
-            "budget or evaluation rule); use --overwrite (a run trained alike is only "
-            "evaluated again) or another --runs folder"
+            f"budget or evaluation rule); {advice}, or give another --runs folder"
         )
     return row
 
@@ -908,7 +918,7 @@ def run_grids(
                 hashes[data] = manifest_hash(read_manifest(Path(data)))
             if not done_only:
                 continue_lower_cap(spec, each, hashes[data])
-            row = _cached_row(spec, each, hashes[data])
+            row = _cached_row(spec, each, hashes[data], done_only)
             if row is not None or not done_only:
                 plan.append((spec, each, hashes[data], row))
     todo = [(spec, each, data_hash) for spec, each, data_hash, row in plan if row is None]
