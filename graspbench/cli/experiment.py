@@ -206,7 +206,8 @@ def _paper_experiment(grid, table_name: str, every_init: bool = False, plot: boo
             executor=executor_of(args),
             done_only=args.done,
         )
-        missing = paper.left_out(specs, seeds, inits or [settings.init], rows)
+        # Only --done leaves runs out: the experiment itself trains every run or fails.
+        missing = paper.left_out(specs, seeds, inits or [settings.init], rows) if args.done else []
         if missing:
             runs = "run" if len(missing) == 1 else "runs"
             print(f"{len(missing)} {runs} not done, left out: {', '.join(missing)}")
