@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+
+if sys.platform != "win32":
+    import fcntl
 
 PARTIAL_SUFFIX = ".tmp"
 """Appended to a file's name while it is being written."""
@@ -25,6 +29,33 @@ def replaced_on_success(path: Path, suffix: str = PARTIAL_SUFFIX) -> Iterator[Pa
     partial = path.with_name(path.name + suffix)
     yield partial
     partial.replace(path)
+
+
+@contextmanager
+def held_alone(path: Path, busy: Callable[[], Exception]) -> Iterator[None]:
+    """Hold an exclusive advisory lock on ``path`` (created if absent) for the block.
+
+    It keeps two processes of one machine from writing the same output at once (two
+    experiments that share a run or a table): the second is refused at once instead of
+    waiting or interleaving its writes with the first's. The lock goes with the process,
+    so a killed writer leaves none behind; the file stays, empty or as written. POSIX
+    only: on Windows nothing is locked.
+
+    Args:
+        path: The file to lock; the lock is taken without truncating it.
+        busy: Builds the exception raised when another process holds the lock.
+
+    Raises:
+        The ``busy`` type: another open file of ``path`` holds the lock.
+    """
+    path = Path(path)
+    with open(path, "a") as handle:
+        if sys.platform != "win32":
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise busy() from None
+        yield
 
 
 def write_text_atomically(path: Path, text: str) -> None:

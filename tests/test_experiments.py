@@ -1,6 +1,8 @@
 """The experiment commands on a 4-image dataset: tables, caching, plots, errors."""
 
 import csv
+import sys
+from contextlib import contextmanager
 from dataclasses import replace
 
 import pytest
@@ -21,7 +23,9 @@ from graspbench.experiments.grid import (
     run_folder,
     run_grid,
     run_key,
+    run_lock,
     train_args,
+    write_rows,
 )
 from graspbench.experiments.paper import (
     grid_status,
@@ -43,6 +47,8 @@ TIMING = ("train_seconds", "run_seconds")
 CLUTTER = replace(ISOLATED, scenes="clutter", min_objects=2, max_objects=3, images=3, seed=4)
 """Three clutter images of 2-3 primitives, each with labels (two train, one validation)."""
 SPECS = [RunSpec("mlgsl", 1), RunSpec("imgmse", 2)]
+SAM_UP = "fcn-mlgsl-k2-all-sam_up"
+"""A run of the attention grid (``experiment sam --only``)."""
 
 
 _settings = tiny_experiment
@@ -223,13 +229,51 @@ def test_an_interrupted_table_is_left_partial_and_never_complete(tmp_path, small
         yield {"run": "first"}
         raise KeyboardInterrupt
 
-    from graspbench.experiments.grid import write_rows
-
     with pytest.raises(KeyboardInterrupt):
         write_rows(table, ROW_COLUMNS, rows())
     assert not table.exists()
     partial = _read(tmp_path / "t.csv.partial")
     assert [r["run"] for r in partial] == ["first"]
+
+
+@contextmanager
+def _locked_elsewhere(path):
+    """Hold ``path``'s lock through another open file, as a second process would."""
+    import fcntl
+
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        yield
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="outputs are locked on POSIX only")
+def test_a_run_or_a_table_another_process_is_writing_is_refused_in_one_line(
+    tmp_path, small_dataset, run_cli
+):
+    settings = _settings(small_dataset, tmp_path / "runs", epochs=1)
+    folder = run_folder(SPECS[0], settings)
+    folder.parent.mkdir(parents=True)
+    with _locked_elsewhere(run_lock(folder)):
+        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+            list(run_grid(SPECS[:1], settings, progress=False))
+    assert not folder.exists()  # refused before its training began
+    (row,) = run_grid(SPECS[:1], settings, progress=False)  # once let go, it trains
+    assert row["epochs"] == 1 and (folder / RESULT).is_file()
+
+    table = tmp_path / "t.csv"
+    partial = tmp_path / "t.csv.partial"
+    partial.write_text("the other writer's rows\n")
+    with _locked_elsewhere(partial):
+        with pytest.raises(ExperimentError, match="t.csv is being written by another"):
+            write_rows(table, ROW_COLUMNS, [{"run": "mine"}])
+        options = _tiny_options(small_dataset, tmp_path, "ci")
+        busy = run_cli("experiment", "sam", *options, "--only", SAM_UP, "--table", table)
+        assert busy.returncode == 2 and busy.stderr.count("\n") == 1, busy.stderr
+        assert "is being written by another process" in busy.stderr
+        assert partial.read_text() == "the other writer's rows\n" and not table.exists()
+    assert not list((tmp_path / "runs").glob(f"{SAM_UP}*"))  # refused before it trained
+    write_rows(table, ROW_COLUMNS, [{"run": "mine"}])
+    assert [r["run"] for r in _read(table)] == ["mine"] and not partial.exists()
 
 
 def test_the_labels_plot_draws_both_losses(tmp_path, small_dataset):

@@ -12,6 +12,8 @@ continues its evaluation: the offline and physical scores measured so far are ke
 protocol run in ``.sim.partial`` resumes from its last finished unit (for the same
 protocol, checkpoint path and bytes, width scale and platform; otherwise it is made afresh).
 A long grid loses at most one epoch of training, or one evaluation stage, per interruption.
+A run is locked while it trains and is evaluated, and a table while it is written, so a
+second experiment on the same machine that reaches either is refused, not interleaved.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from graspbench.learning.config import (
     state_path,
     stopped_by,
 )
-from graspbench.outputs import replaced_on_success, write_text_atomically
+from graspbench.outputs import held_alone, replaced_on_success, write_text_atomically
 from graspbench.parallel import (
     SHIPPED_OBJECTS,
     Executor,
@@ -67,6 +69,10 @@ EVALUATION = ".evaluation.json"
 once the run's record is written."""
 SIM_PARTIAL = f".{SIM_FOLDER}.partial"
 """The protocol run of an unfinished evaluation, moved to ``SIM_FOLDER`` when it ends."""
+TABLE_PARTIAL = ".partial"
+"""Appended to a table's name while its rows are written."""
+LOCK_SUFFIX = ".lock"
+"""Of the file locked while a run trains (see :func:`run_lock`)."""
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 10.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`). They reach the gripper's full opening (10 opens it fully for
@@ -325,7 +331,22 @@ def train_args(spec: RunSpec, settings: ExperimentSettings) -> TrainArgs:
 
 
 def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
-    """Train, evaluate and simulate one run; write its ``result.json``; return its row."""
+    """Train, evaluate and simulate one run; write its ``result.json``; return its row.
+
+    Raises:
+        ExperimentError: Another process is training or evaluating the run (its
+            :func:`run_lock` is held), or its folder holds a state it cannot continue.
+    """
+    folder = run_folder(job[0], job[1])
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with held_alone(
+        run_lock(folder),
+        lambda: _busy(folder, "trained or evaluated", "leave the run out (--only, --seeds)"),
+    ):
+        return _train_and_evaluate(job)
+
+
+def _train_and_evaluate(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     from graspbench.learning.checkpoint import load_checkpoint
     from graspbench.learning.data import GraspDataset
     from graspbench.learning.train import ResumeError, train
@@ -619,6 +640,17 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
         partial.rename(folder)
         return source
     return None
+
+
+def run_lock(folder: Path) -> Path:
+    """The file locked while a run trains and is evaluated: hidden, beside its folder."""
+    return folder.with_name(f".{folder.name}{LOCK_SUFFIX}")
+
+
+def _busy(path: Path, doing: str, instead: str) -> ExperimentError:
+    return ExperimentError(
+        f"{path} is being {doing} by another process: wait for it to end, or {instead}"
+    )
 
 
 def _point_protocol_run(sim: Path, source: Path, folder: Path) -> None:
@@ -1125,12 +1157,19 @@ def write_rows(path: Path, columns: Sequence[str], rows: Iterable[dict]) -> list
 
     An interrupted experiment leaves the partial table (every finished row flushed) and
     never a ``path`` that looks complete.
+
+    Raises:
+        ExperimentError: Another process is writing the same table (:func:`held_alone`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     written = []
     with (
-        replaced_on_success(path, ".partial") as partial,
+        held_alone(
+            path.with_name(path.name + TABLE_PARTIAL),
+            lambda: _busy(path, "written", "give this one another --table"),
+        ),
+        replaced_on_success(path, TABLE_PARTIAL) as partial,
         open(partial, "w", newline="") as handle,
     ):
         writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
