@@ -10,6 +10,7 @@ from conftest import ISOLATED, tiny_experiment
 
 from graspbench.cli.experiment import CLAIMS_TABLE_OPTIONS
 from graspbench.dataset.generate import generate_dataset
+from graspbench.dataset.storage import read_manifest
 from graspbench.experiments.claims import LABELS
 from graspbench.experiments.grid import (
     RESULT,
@@ -19,11 +20,12 @@ from graspbench.experiments.grid import (
     RunSpec,
     compute_hours,
     continue_lower_cap,
+    execute_run,
     folder_stopped_by,
+    lock_path,
     run_folder,
     run_grid,
     run_key,
-    run_lock,
     train_args,
     write_rows,
 )
@@ -250,20 +252,29 @@ def _locked_elsewhere(path):
 def test_a_run_or_a_table_another_process_is_writing_is_refused_in_one_line(
     tmp_path, small_dataset, run_cli
 ):
+    from graspbench.learning.checkpoint import manifest_hash
+
     settings = _settings(small_dataset, tmp_path / "runs", epochs=1)
     folder = run_folder(SPECS[0], settings)
     folder.parent.mkdir(parents=True)
-    with _locked_elsewhere(run_lock(folder)):
+    data_hash = manifest_hash(read_manifest(small_dataset))
+    with _locked_elsewhere(lock_path(folder)):
+        # Refused while the grid is planned (before a lower cap's run is copied in) and,
+        # had it got that far, before its training began.
         with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
             list(run_grid(SPECS[:1], settings, progress=False))
-    assert not folder.exists()  # refused before its training began
+        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+            continue_lower_cap(SPECS[0], settings, data_hash)
+        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+            execute_run((SPECS[0], settings, data_hash))
+    assert not folder.exists()
     (row,) = run_grid(SPECS[:1], settings, progress=False)  # once let go, it trains
     assert row["epochs"] == 1 and (folder / RESULT).is_file()
 
     table = tmp_path / "t.csv"
     partial = tmp_path / "t.csv.partial"
     partial.write_text("the other writer's rows\n")
-    with _locked_elsewhere(partial):
+    with _locked_elsewhere(lock_path(table)):
         with pytest.raises(ExperimentError, match="t.csv is being written by another"):
             write_rows(table, ROW_COLUMNS, [{"run": "mine"}])
         options = _tiny_options(small_dataset, tmp_path, "ci")
@@ -552,7 +563,6 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
     import json
     import shutil
 
-    from graspbench.dataset.storage import read_manifest
     from graspbench.learning.checkpoint import manifest_hash
 
     def run(runs, epochs, patience):
@@ -604,7 +614,10 @@ def test_a_run_under_a_higher_cap_continues_the_same_run_under_a_lower_one(tmp_p
     (cut / RESULT).unlink()  # cut off after its training: only the state speaks for it
     third = replace(higher, runs=tmp_path / "third")
     assert continue_lower_cap(SPECS[0], third, "other data") is None
-    assert not list((tmp_path / "third").glob(".*")) and not run_folder(SPECS[0], third).exists()
+    assert (
+        not list((tmp_path / "third").glob(".*.partial"))
+        and not run_folder(SPECS[0], third).exists()
+    )
     assert continue_lower_cap(SPECS[0], third, data_hash) == cut
 
 

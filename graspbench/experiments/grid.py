@@ -12,8 +12,9 @@ continues its evaluation: the offline and physical scores measured so far are ke
 protocol run in ``.sim.partial`` resumes from its last finished unit (for the same
 protocol, checkpoint path and bytes, width scale and platform; otherwise it is made afresh).
 A long grid loses at most one epoch of training, or one evaluation stage, per interruption.
-A run is locked while it trains and is evaluated, and a table while it is written, so a
-second experiment on the same machine that reaches either is refused, not interleaved.
+A run is locked while it is planned, trained and evaluated, and a table while it is
+written (:func:`lock_path`), so a second experiment that reaches either on the same
+machine is refused, not interleaved (a Ray executor's runs are not locked here).
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ SIM_PARTIAL = f".{SIM_FOLDER}.partial"
 TABLE_PARTIAL = ".partial"
 """Appended to a table's name while its rows are written."""
 LOCK_SUFFIX = ".lock"
-"""Of the file locked while a run trains (see :func:`run_lock`)."""
+"""Of the hidden file locked while a run folder or a table is written (:func:`lock_path`)."""
 WIDTH_SCALES = (1.0, 1.15, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 10.0)
 """Width scales tried per run; the shipped planners' rule picks one (see
 :func:`choose_width_scale`). They reach the gripper's full opening (10 opens it fully for
@@ -335,14 +336,11 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
 
     Raises:
         ExperimentError: Another process is training or evaluating the run (its
-            :func:`run_lock` is held), or its folder holds a state it cannot continue.
+            :func:`lock_path` is held), or its folder holds a state it cannot continue.
     """
     folder = run_folder(job[0], job[1])
     folder.parent.mkdir(parents=True, exist_ok=True)
-    with held_alone(
-        run_lock(folder),
-        lambda: _busy(folder, "trained or evaluated", "leave the run out (--only, --seeds)"),
-    ):
+    with held_alone(lock_path(folder), lambda: _run_busy(folder)):
         return _train_and_evaluate(job)
 
 
@@ -591,12 +589,25 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
 
     Returns:
         The folder continued from, None if none (or this run's folder already exists).
-    """
-    from graspbench.learning.train import ResumeError, check_resumable
 
+    Raises:
+        ExperimentError: Another process holds the run (:func:`lock_path`).
+    """
     folder = run_folder(spec, settings)
     if folder.exists():
         return None
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with held_alone(lock_path(folder), lambda: _run_busy(folder)):
+        if folder.exists():  # another process may have made it since the check above
+            return None
+        return _continue_from_lower_cap(spec, settings, data_hash, folder)
+
+
+def _continue_from_lower_cap(
+    spec: RunSpec, settings: ExperimentSettings, data_hash: str, folder: Path
+) -> Path | None:
+    from graspbench.learning.train import ResumeError, check_resumable
+
     partial = folder.with_name(f".{folder.name}.partial")
     for cap in range(settings.epochs - 1, 0, -1):
         lower = replace(settings, epochs=cap)
@@ -642,15 +653,22 @@ def continue_lower_cap(spec: RunSpec, settings: ExperimentSettings, data_hash: s
     return None
 
 
-def run_lock(folder: Path) -> Path:
-    """The file locked while a run trains and is evaluated: hidden, beside its folder."""
-    return folder.with_name(f".{folder.name}{LOCK_SUFFIX}")
+def lock_path(path: Path) -> Path:
+    """The hidden file beside ``path`` (a run folder, a table) locked while it is written.
+
+    It is never renamed or removed, so every writer locks the same file.
+    """
+    return path.with_name(f".{path.name}{LOCK_SUFFIX}")
 
 
 def _busy(path: Path, doing: str, instead: str) -> ExperimentError:
     return ExperimentError(
         f"{path} is being {doing} by another process: wait for it to end, or {instead}"
     )
+
+
+def _run_busy(folder: Path) -> ExperimentError:
+    return _busy(folder, "trained or evaluated", "leave the run out (--only, --seeds)")
 
 
 def _point_protocol_run(sim: Path, source: Path, folder: Path) -> None:
@@ -1166,8 +1184,7 @@ def write_rows(path: Path, columns: Sequence[str], rows: Iterable[dict]) -> list
     written = []
     with (
         held_alone(
-            path.with_name(path.name + TABLE_PARTIAL),
-            lambda: _busy(path, "written", "give this one another --table"),
+            lock_path(path), lambda: _busy(path, "written", "give this one another --table")
         ),
         replaced_on_success(path, TABLE_PARTIAL) as partial,
         open(partial, "w", newline="") as handle,
