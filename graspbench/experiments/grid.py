@@ -14,7 +14,8 @@ protocol, checkpoint path and bytes, width scale and platform; otherwise it is m
 A long grid loses at most one epoch of training, or one evaluation stage, per interruption.
 A run is locked while it is planned, trained and evaluated, and a table while it is
 written (:func:`lock_path`), so a second experiment that reaches either on the same
-machine is refused, not interleaved (a Ray executor's runs are not locked here).
+machine is refused, not interleaved (a Ray executor's runs are locked here only while
+planned, not while they train or their folders are written back).
 """
 
 from __future__ import annotations
@@ -335,8 +336,9 @@ def execute_run(job: tuple[RunSpec, ExperimentSettings, str]) -> dict:
     """Train, evaluate and simulate one run; write its ``result.json``; return its row.
 
     Raises:
-        ExperimentError: Another process is training or evaluating the run (its
-            :func:`lock_path` is held), or its folder holds a state it cannot continue.
+        ExperimentError: Another process is planning, training or evaluating the run
+            (its :func:`lock_path` is held), or its folder holds a state it cannot
+            continue.
     """
     folder = run_folder(job[0], job[1])
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -654,9 +656,11 @@ def _continue_from_lower_cap(
 
 
 def lock_path(path: Path) -> Path:
-    """The hidden file beside ``path`` (a run folder, a table) locked while it is written.
+    """The hidden file beside ``path`` locked while it is written.
 
-    It is never renamed or removed, so every writer locks the same file.
+    A run folder's is held while the run is planned, trained and evaluated, a table's
+    while its rows are written. It is never renamed or removed, so every writer locks
+    the same file.
     """
     return path.with_name(f".{path.name}{LOCK_SUFFIX}")
 
@@ -1177,7 +1181,7 @@ def write_rows(path: Path, columns: Sequence[str], rows: Iterable[dict]) -> list
     never a ``path`` that looks complete.
 
     Raises:
-        ExperimentError: Another process is writing the same table (:func:`held_alone`).
+        ExperimentError: Another process is writing the same table (:func:`lock_path`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
