@@ -261,11 +261,11 @@ def test_a_run_or_a_table_another_process_is_writing_is_refused_in_one_line(
     with _locked_elsewhere(lock_path(folder)):
         # Refused while the grid is planned (before a lower cap's run is copied in) and,
         # had it got that far, before its training began.
-        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+        with pytest.raises(ExperimentError, match="being planned, trained or evaluated by another"):
             list(run_grid(SPECS[:1], settings, progress=False))
-        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+        with pytest.raises(ExperimentError, match="being planned, trained or evaluated by another"):
             continue_lower_cap(SPECS[0], settings, data_hash)
-        with pytest.raises(ExperimentError, match="being trained or evaluated by another"):
+        with pytest.raises(ExperimentError, match="being planned, trained or evaluated by another"):
             execute_run((SPECS[0], settings, data_hash))
     assert not folder.exists()
     (row,) = run_grid(SPECS[:1], settings, progress=False)  # once let go, it trains

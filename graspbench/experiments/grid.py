@@ -672,7 +672,7 @@ def _busy(path: Path, doing: str, instead: str) -> ExperimentError:
 
 
 def _run_busy(folder: Path) -> ExperimentError:
-    return _busy(folder, "trained or evaluated", "leave the run out (--only, --seeds)")
+    return _busy(folder, "planned, trained or evaluated", "leave the run out (--only, --seeds)")
 
 
 def _point_protocol_run(sim: Path, source: Path, folder: Path) -> None:
