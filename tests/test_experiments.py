@@ -37,6 +37,7 @@ from graspbench.experiments.paper import (
     run_table,
     sam_grid,
     select_runs,
+    series_label,
     status_markdown,
 )
 from graspbench.experiments.planners import COLUMNS as PLANNER_COLUMNS
@@ -315,6 +316,19 @@ def test_the_labels_plot_draws_both_losses(tmp_path, small_dataset):
     out = plot_labels(rows, tmp_path / "s.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.stat().st_size > 10_000
+
+
+def test_a_plot_series_says_how_many_seeds_its_points_average():
+    def rows(*ks_seeds):
+        return [{"labels_per_image": k, "seed": s} for k, s in ks_seeds]
+
+    assert series_label("MLGSL", rows((2, 0), (16, 0))) == "MLGSL"
+    assert series_label("MLGSL", rows((2, 0), (2, 1), (16, 0), (16, 1))) == (
+        "MLGSL, mean of 2 seeds"
+    )
+    # A grid still training: K = 4 has one seed, the others three.
+    mixed = rows((2, 0), (2, 1), (2, 2), (4, 0), (16, 0), (16, 1), (16, 2))
+    assert series_label("MLGSL", mixed) == "MLGSL, mean of 1-3 seeds"
 
 
 def test_the_planner_table_runs_shipped_and_trained_planners(tmp_path, small_dataset):

@@ -55,6 +55,8 @@ PLOT_LOSSES = COMPARED_LOSSES
 """Losses drawn against K in the data-efficiency plot (the claims' compared pair)."""
 SMALL_SET = "small"
 """Line style key of the small-dataset runs in the plot: markers only."""
+LEGEND_COLUMNS = 2
+"""Columns of the data-efficiency plot's legend, below both panels."""
 
 
 def labels_grid(
@@ -291,10 +293,23 @@ def _by_k(rows: Sequence[dict], column: str) -> tuple[list[int], list[float], li
     return ks, [mean(v) for v in values], values
 
 
+def series_label(label: str, rows: Sequence[dict]) -> str:
+    """A plotted series' legend entry: ``label`` and how many seeds each K's point averages.
+
+    A series whose K values have different numbers of seeds (a grid still training) says
+    the range, for example "mean of 1-3 seeds".
+    """
+    counts = sorted({sum(_k(r) == k for r in rows) for k in {_k(r) for r in rows}})
+    if counts[-1] == 1:
+        return label
+    seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    return f"{label}, mean of {seeds} seeds"
+
+
 def _draw(offline, sim, rows: Sequence[dict], colour: str, line: str, label: str) -> None:
     """One loss and training-set size: mean lines over seeds, each seed as a dot."""
     seeds = len({r["seed"] for r in rows})
-    label = label if seeds == 1 else f"{label}, mean of {seeds} seeds"
+    label = series_label(label, rows)
     for axis, column in ((offline, "top1"), (sim, "sim_success_rate")):
         ks, means, each = _by_k(rows, column)
         small = line == SMALL_SET
@@ -373,7 +388,8 @@ def plot_labels(rows: Sequence[dict], out: Path) -> Path | None:
         axis.set_title(title)
         axis.grid(alpha=0.3)
     handles, labels = offline.get_legend_handles_labels()
-    figure.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    # Two columns: four entries in one row ran past the figure's edges.
+    figure.legend(handles, labels, loc="outside lower center", ncol=LEGEND_COLUMNS, fontsize=8)
     ran = sorted({int(r["epochs"]) for r in rows})
     epochs = str(ran[0]) if len(ran) == 1 else f"{ran[0]}-{ran[-1]}"
     figure.suptitle(f"Data efficiency: the paper's FCN, {epochs} epochs per run")
