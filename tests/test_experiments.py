@@ -323,6 +323,8 @@ def test_a_plot_series_says_how_many_seeds_its_points_average():
         return [{"labels_per_image": k, "seed": s} for k, s in ks_seeds]
 
     assert series_label("MLGSL", rows((2, 0), (16, 0))) == "MLGSL"
+    assert series_label("MLGSL", rows((2, 0), (16, 1))) == "MLGSL"  # one seed at each K
+    assert series_label("MLGSL", []) == "MLGSL"
     assert series_label("MLGSL", rows((2, 0), (2, 1), (16, 0), (16, 1))) == (
         "MLGSL, mean of 2 seeds"
     )

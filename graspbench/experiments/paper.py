@@ -293,14 +293,21 @@ def _by_k(rows: Sequence[dict], column: str) -> tuple[list[int], list[float], li
     return ks, [mean(v) for v in values], values
 
 
+def _seeds_per_k(rows: Sequence[dict]) -> list[int]:
+    """The distinct numbers of seeds behind a series' K values, smallest first."""
+    ks = {_k(r) for r in rows}
+    return sorted({len({r["seed"] for r in rows if _k(r) == k}) for k in ks})
+
+
 def series_label(label: str, rows: Sequence[dict]) -> str:
     """A plotted series' legend entry: ``label`` and how many seeds each K's point averages.
 
-    A series whose K values have different numbers of seeds (a grid still training) says
-    the range, for example "mean of 1-3 seeds".
+    A series of one seed at each K (or of no rows) keeps ``label`` alone. One whose K values
+    have different numbers of seeds (a grid still training) says the range, for example
+    "mean of 1-3 seeds".
     """
-    counts = sorted({sum(_k(r) == k for r in rows) for k in {_k(r) for r in rows}})
-    if counts[-1] == 1:
+    counts = _seeds_per_k(rows)
+    if not counts or counts[-1] == 1:
         return label
     seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
     return f"{label}, mean of {seeds} seeds"
@@ -308,7 +315,7 @@ def series_label(label: str, rows: Sequence[dict]) -> str:
 
 def _draw(offline, sim, rows: Sequence[dict], colour: str, line: str, label: str) -> None:
     """One loss and training-set size: mean lines over seeds, each seed as a dot."""
-    seeds = len({r["seed"] for r in rows})
+    several = _seeds_per_k(rows)[-1] > 1
     label = series_label(label, rows)
     for axis, column in ((offline, "top1"), (sim, "sim_success_rate")):
         ks, means, each = _by_k(rows, column)
@@ -322,10 +329,10 @@ def _draw(offline, sim, rows: Sequence[dict], colour: str, line: str, label: str
             fillstyle="none" if small else "full",
             label=label,
         )
-        if seeds > 1:
+        if several:
             for k, values in zip(ks, each, strict=True):
                 axis.plot([k] * len(values), values, ".", color=colour, alpha=0.5)
-    if seeds == 1:  # one seed: the Wilson interval of the simulated rate
+    if not several:  # one seed at each K: the Wilson interval of the simulated rate
         ks, means, _ = _by_k(rows, "sim_success_rate")
         low = [float(r["sim_ci_low"]) for r in sorted(rows, key=_k)]
         high = [float(r["sim_ci_high"]) for r in sorted(rows, key=_k)]
